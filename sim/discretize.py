@@ -1,0 +1,114 @@
+"""Discretisers: wrappers that turn the testbed's ``Box`` worlds into ``Discrete`` ones for tabular agents.
+
+One wrapper per concern, built on gymnasium's own ``DiscretizeObservation`` and
+``DiscretizeAction`` where they fit:
+
+- :func:`box_bins` — uniform bins over chosen observation dimensions between
+  explicit bounds, values outside clipped into the end bins;
+- :class:`MazeCells` — the maze robot's cell index (optionally × a heading bin);
+- :func:`cart_discretizer` — a few force levels, binned tracking error and velocity.
+
+Each discretised env carries ``discretizer_spec``, a JSON-able dict that
+:func:`discretize` turns back into the same wrapper stack (saved with Q-tables).
+
+Example::
+
+    import gymnasium as gym, sim
+    from sim.discretize import MazeCells
+    env = MazeCells(gym.make("testbed/Maze-v0", layout="grid3x3"))
+    env.observation_space        # Discrete(8)
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.wrappers import DiscretizeAction, DiscretizeObservation, TransformObservation
+
+
+def box_bins(env: gym.Env, bins: int | list[int], low: list[float], high: list[float],
+             dims: list[int] | None = None) -> gym.Env:
+    """``Discrete`` observations: ``bins`` uniform bins per dimension of ``dims`` over ``[low, high]``.
+
+    Changes only the observation: the chosen dimensions are selected, clipped into
+    ``[low, high]`` (so out-of-range values land in the end bins), and flattened to one
+    index by gymnasium's ``DiscretizeObservation``.
+    """
+    box = env.observation_space
+    if not isinstance(box, spaces.Box):
+        raise ValueError(f"box_bins needs a Box observation space, got {box}")
+    dims = list(range(box.shape[0])) if dims is None else [int(i) for i in dims]
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    if not (low.shape == high.shape == (len(dims),)):
+        raise ValueError(f"low and high must have one bound per dimension of dims ({len(dims)}), "
+                         f"got {low.shape} and {high.shape}")
+    bad = [i for i in dims if not 0 <= i < box.shape[0]]
+    if bad:
+        raise ValueError(f"dims {bad} out of range [0, {box.shape[0] - 1}]")
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
+        raise ValueError(f"bounds must be finite with high > low, got low={low.tolist()} high={high.tolist()}")
+    selected = spaces.Box(low, high, dtype=np.float64)
+    clipped = TransformObservation(env, lambda o: np.clip(np.asarray(o, dtype=np.float64)[dims], low, high), selected)
+    out = DiscretizeObservation(clipped, bins=bins if isinstance(bins, int) else tuple(int(b) for b in bins))
+    out.discretizer_spec = {"type": "box_bins", "bins": bins, "low": low.tolist(), "high": high.tolist(), "dims": dims}
+    return out
+
+
+class MazeCells(gym.ObservationWrapper):
+    """Observation → the robot's cell index in the layout's free cells (× a heading bin).
+
+    With ``headings=h`` the yaw is cut into ``h`` bins centred on east, north, …
+    and the state is ``cell * h + heading_bin``. Only the observation changes;
+    rewards, termination and ``info`` pass through.
+    """
+
+    def __init__(self, env: gym.Env, headings: int = 1):
+        super().__init__(env)
+        if headings < 1:
+            raise ValueError(f"headings must be >= 1, got {headings}")
+        self.layout = env.unwrapped.layout
+        self.headings = int(headings)
+        self.observation_space = spaces.Discrete(self.layout.n_free * self.headings)
+        self.discretizer_spec = {"type": "maze_cells", "headings": self.headings}
+
+    def observation(self, obs):
+        cell = self.layout.world_to_cell(obs[0], obs[1])
+        index = self.layout.cell_index(cell)
+        if self.headings == 1:
+            return index
+        width = 2 * math.pi / self.headings
+        return index * self.headings + int(((obs[4] + width / 2) % (2 * math.pi)) // width)
+
+
+def cart_discretizer(env: gym.Env, force_levels: int = 5, error_bins: int = 9, velocity_bins: int = 9,
+                     error_range: float = 1.0, velocity_range: float = 3.0) -> gym.Env:
+    """The cart with ``force_levels`` discrete forces and binned tracking error ``x − x_target`` and velocity."""
+    if force_levels < 2:
+        raise ValueError(f"force_levels must be >= 2, got {force_levels}")
+    err = TransformObservation(
+        env, lambda o: np.array([o[0] - o[2], o[1]]),
+        spaces.Box(np.array([-math.inf, -math.inf]), np.array([math.inf, math.inf]), dtype=np.float64))
+    out = box_bins(err, [error_bins, velocity_bins], [-error_range, -velocity_range], [error_range, velocity_range])
+    out = DiscretizeAction(out, bins=force_levels)
+    out.discretizer_spec = {"type": "cart", "force_levels": force_levels, "error_bins": error_bins,
+                            "velocity_bins": velocity_bins, "error_range": error_range,
+                            "velocity_range": velocity_range}
+    return out
+
+
+def discretize(env: gym.Env, spec: dict | None) -> gym.Env:
+    """Rebuild the discretiser described by ``spec`` (a ``discretizer_spec``) around ``env``."""
+    if not spec:
+        return env
+    kind = spec.get("type")
+    kwargs = {k: v for k, v in spec.items() if k != "type"}
+    if kind == "maze_cells":
+        return MazeCells(env, **kwargs)
+    if kind == "box_bins":
+        return box_bins(env, **kwargs)
+    if kind == "cart":
+        return cart_discretizer(env, **kwargs)
+    raise ValueError(f"unknown discretiser type {kind!r} (known: maze_cells, box_bins, cart)")
