@@ -1,0 +1,25 @@
+"""Tabular reinforcement learning on the testbed's discrete worlds (and any gymnasium env with discrete spaces).
+
+Recommended import::
+
+    from learning import QLearning, SARSA, EpsilonGreedy, Softmax, Linear, train, evaluate
+
+- agents (:mod:`learning.agents`): ``QLearning``, ``SARSA``, ``ExpectedSARSA``,
+  ``DoubleQLearning``, ``MonteCarloControl`` — ``Agent(n_states, n_actions, *, alpha,
+  gamma, policy, q_init, seed)``; ``agent.save(path)`` / ``load_agent(path, env)``;
+- action selection (:mod:`learning.policies`): ``Greedy``, ``EpsilonGreedy``, ``Softmax``
+  with ``Constant``, ``Linear`` and ``Exponential`` schedules;
+- loops (:mod:`learning.train`): ``train``, ``evaluate``, ``train_seeds``;
+- planning baselines (:mod:`learning.planning`): value iteration and policy evaluation
+  from a model, used to check what the agents learn.
+"""
+
+from .agents import (AGENTS, SARSA, DoubleQLearning, ExpectedSARSA, MonteCarloControl, QLearning, TabularAgent,
+                     check_agent_fits, load_agent, make_agent)
+from .policies import Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax
+from .train import EvalResult, SeedsResult, TrainResult, evaluate, train, train_seeds
+
+__all__ = ["AGENTS", "SARSA", "Constant", "DoubleQLearning", "EpsilonGreedy", "EvalResult", "ExpectedSARSA",
+           "Exponential", "Greedy", "Linear", "MonteCarloControl", "QLearning", "SeedsResult", "Softmax",
+           "TabularAgent", "TrainResult", "check_agent_fits", "evaluate", "load_agent", "make_agent", "train",
+           "train_seeds"]
