@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
+import sys
 import tomllib
 
 import gymnasium as gym
@@ -12,6 +15,7 @@ import sim
 from sim.layouts import shipped_layouts
 
 from .errors import CliError
+from .experiments import LearnConfig, learning_table, run_learning
 
 
 def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
@@ -84,7 +88,64 @@ def _run_demo(args) -> int:
     return 0
 
 
+# -- learn -------------------------------------------------------------------------------------
+def parse_kv(items: list[str] | None) -> dict:
+    """``["layout=old_town", "slip=0.2"]`` -> ``{"layout": "old_town", "slip": 0.2}`` (numbers, bools, JSON)."""
+    out = {}
+    for item in items or []:
+        if "=" not in item:
+            raise CliError(f"--kw {item!r}: expected key=value")
+        key, value = item.split("=", 1)
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+_LEARN_SKIP = {"env_kwargs", "seed"}
+
+
+def _setup_learn(p: argparse.ArgumentParser) -> None:
+    defaults = LearnConfig()
+    p.add_argument("--kw", action="append", metavar="KEY=VALUE",
+                   help="environment keyword argument (repeatable), e.g. --kw layout=grid3x3 --kw slip=0.2")
+    for f in dataclasses.fields(LearnConfig):
+        if f.name in _LEARN_SKIP:
+            continue
+        default = getattr(defaults, f.name)
+        kind = type(default) if default is not None else float
+        if f.name == "max_steps":
+            kind = int
+        help_ = "comma-separated to compare several" if f.name == "algorithm" else None
+        p.add_argument("--" + f.name.replace("_", "-"), type=kind, default=default, help=help_)
+
+
+def learn_configs(args) -> list[LearnConfig]:
+    env_kwargs = dict(getattr(args, "config_data", {}).get("env_kwargs", {}))
+    env_kwargs.update(parse_kv(args.kw))
+    if not env_kwargs and args.env == LearnConfig.env:
+        env_kwargs = LearnConfig().env_kwargs
+    base = {f.name: getattr(args, f.name) for f in dataclasses.fields(LearnConfig) if f.name not in _LEARN_SKIP}
+    algos = [a.strip() for a in str(base.pop("algorithm")).split(",") if a.strip()]
+    return [LearnConfig(**base, algorithm=a, env_kwargs=env_kwargs, seed=args.seed) for a in algos]
+
+
+def _run_learn(args) -> int:
+    runs = []
+    for cfg in learn_configs(args):
+        if not args.quiet:
+            print(f"training {cfg.algorithm} on {cfg.env} {cfg.env_kwargs} for {cfg.episodes} episodes ...",
+                  file=sys.stderr)
+        runs.append(run_learning(cfg, progress=not args.quiet, out=args.out))
+    print(learning_table(runs))
+    for r in runs:
+        print(f"saved {r.saved}")
+    return 0
+
+
 COMMANDS = {
+    "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
     "demo": (_setup_demo, _run_demo, "the main job: a short tour of the testbed"),
     "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
 }
