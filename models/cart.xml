@@ -11,7 +11,7 @@
     <geom name="rail" type="box" size="2.2 0.02 0.02" pos="0 0 0.05" rgba="0.3 0.3 0.3 1" contype="0" conaffinity="0"/>
     <geom name="stop_left" type="box" size="0.02 0.08 0.08" pos="-2.17 0 0.12" rgba="0.6 0.1 0.1 1" contype="0" conaffinity="0"/>
     <geom name="stop_right" type="box" size="0.02 0.08 0.08" pos="2.17 0 0.12" rgba="0.6 0.1 0.1 1" contype="0" conaffinity="0"/>
-    <site name="beacon" type="cylinder" pos="0.5 1.0 0.25" size="0.05 0.25" rgba="0.1 0.4 0.9 1"/>
+    <site name="beacon" type="cylinder" pos="0.2 0.3 0.25" size="0.05 0.25" rgba="0.1 0.4 0.9 1"/>
     <camera name="side" pos="0 -4.5 1.6" xyaxes="1 0 0 0 0.34 1"/>
     <body name="cart" pos="0 0 0.12">
       <!-- end stops: the joint range; damping: viscous rail friction (N s/m) -->

@@ -1,0 +1,23 @@
+"""State estimation on the testbed's simulated robots, against MuJoCo's ground truth.
+
+Recommended import::
+
+    from estimation import ParticleFilter, resampling
+    from estimation.compare import compare, markdown_table
+
+- :class:`ParticleFilter` (:mod:`estimation.particle_filter`): a vectorised bootstrap filter
+  with log-weights, ``predict(u)`` / ``update(z)``, in filterpy's style;
+- :mod:`estimation.resampling`: ``multinomial``, ``stratified``, ``systematic``, ``residual``,
+  each ``A = scheme(W, rng)``;
+- :mod:`estimation.baselines`: filterpy's ``KalmanFilter``, ``ExtendedKalmanFilter`` and
+  ``UnscentedKalmanFilter`` set up for the cart;
+- :mod:`estimation.cart`: the cart's exact linear model and the scenarios (a)–(d);
+- :mod:`estimation.compare`: the comparison harness (RMSE, NEES, NIS, time, log-likelihood);
+- :mod:`estimation.hmm` and :mod:`estimation.mcmc`: forward/Viterbi/Baum-Welch, and
+  Metropolis-Hastings and Gibbs.
+"""
+
+from . import resampling
+from .particle_filter import ParticleFilter
+
+__all__ = ["ParticleFilter", "resampling"]

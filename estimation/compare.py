@@ -1,0 +1,247 @@
+"""Comparison harness: scenarios × filters × particle counts × seeds, against MuJoCo's truth.
+
+Recommended use::
+
+    from estimation.compare import compare, markdown_table
+    result = compare(["gaussian", "outliers"], ["kf", "ukf", "pf"], particles=[1000], seeds=range(10))
+    print(markdown_table(result.rows))
+    result.write("recordings/estimate.csv")      # or .json
+
+Metrics, per run and then over seeds (mean and 95% CI):
+
+- position and velocity RMSE;
+- NEES = eᵀ P⁻¹ e (e = estimate − truth, n_x = 2) and NIS = yᵀ S⁻¹ y (n_z = 1; for the
+  particle filter y and S are the predictive mean and variance of z). For M runs the
+  run-average at each step should lie in the χ² band [χ²_{.025}(M n)/M, χ²_{.975}(M n)/M];
+  the table gives the overall average, the band and the share of steps inside it;
+- time per step (predict + update), and the total log-likelihood log p(z_1:T).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.stats import chi2
+
+from .baselines import BASELINES, innovation_stats
+from .cart import CartProblem, CartRun
+from .particle_filter import ParticleFilter
+
+FILTERS = ("kf", "ekf", "ukf", "pf")
+
+
+class ParticleBaseline:
+    """The particle filter on the cart, behind the same ``step(u, z)`` as the filterpy baselines."""
+
+    def __init__(self, problem: CartProblem, run: CartRun, n: int, *, resample: str = "systematic",
+                 ess_threshold: float = 0.5, rng: np.random.Generator | None = None):
+        lin, sensor = problem.assumed, problem.sensor
+        F_T, G, sw = lin.F.T.copy(), lin.G.copy(), problem.scenario.disturbance_std
+        rng = rng if rng is not None else np.random.default_rng(run.filter_seed)
+        init = rng.multivariate_normal(run.x0_mean, run.P0, size=n)
+
+        def transition(p, u, rng):
+            force = u + sw * rng.standard_normal(p.shape[0])
+            out = p @ F_T
+            out += force[:, None] * G
+            return out
+
+        self.sensor = sensor
+        self.name = "PF"
+        self.pf = ParticleFilter(init, transition, lambda p, z: sensor.logpdf(z, p), resample=resample,
+                                 ess_threshold=ess_threshold, seed=rng)
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.pf.x
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.pf.P
+
+    def step(self, u: float, z: np.ndarray) -> tuple[float, float]:
+        pf = self.pf
+        pf.predict(u)
+        # NIS from the predictive distribution of z (weights before the update)
+        zhat = self.sensor.h(pf.particles)[:, 0]
+        mean = pf.weights @ zhat
+        S = pf.weights @ (zhat - mean) ** 2 + self.sensor.R[0, 0]
+        pf.update(z)
+        _, nis = innovation_stats(np.array([z[0] - mean]), np.array([[S]]))
+        return pf.log_likelihood, nis
+
+
+def make_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000, **pf_kwargs):
+    """A filter by name (``kf``, ``ekf``, ``ukf``, ``pf``) set up for ``run``'s prior."""
+    if name == "pf":
+        return ParticleBaseline(problem, run, n_particles, **pf_kwargs)
+    if name not in BASELINES:
+        raise ValueError(f"filter must be one of {list(FILTERS)}, got {name!r}")
+    return BASELINES[name](problem.assumed, problem.sensor, problem.Q, run.x0_mean, run.P0)
+
+
+def applicable(name: str, problem: CartProblem) -> bool:
+    """The linear KF needs a linear sensor; the others take any."""
+    return name != "kf" or problem.scenario.sensor in ("gaussian", "outliers")
+
+
+@dataclass
+class FilterTrace:
+    """One filter on one run: estimates, covariances and per-step statistics."""
+
+    scenario: str
+    filter: str
+    particles: int | None
+    seed: int
+    x: np.ndarray  # (T, 2)
+    P: np.ndarray  # (T, 2, 2)
+    nees: np.ndarray  # (T,)
+    nis: np.ndarray  # (T,)
+    loglik: np.ndarray  # (T,)
+    seconds: float
+    pos_rmse: float
+    vel_rmse: float
+    clouds: list = field(default_factory=list, repr=False)  # (step, particles, weights) when asked
+
+
+def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000,
+               keep_clouds: int = 0, **pf_kwargs) -> FilterTrace:
+    """Filter one run; ``keep_clouds=k`` keeps the particle cloud every k steps (for recordings)."""
+    f = make_filter(name, problem, run, n_particles, **pf_kwargs)
+    T = len(run.truth)
+    xs, Ps = np.zeros((T, 2)), np.zeros((T, 2, 2))
+    nis, ll = np.zeros(T), np.zeros(T)
+    clouds = []
+    spent = 0.0
+    for k in range(T):
+        t0 = time.perf_counter()
+        ll[k], nis[k] = f.step(run.controls[k], run.measurements[k])
+        spent += time.perf_counter() - t0
+        xs[k], Ps[k] = f.x, f.P
+        if keep_clouds and name == "pf" and k % keep_clouds == 0:
+            clouds.append((k, f.pf.particles.copy(), f.pf.weights.copy()))
+    e = xs - run.truth
+    nees = np.einsum("ti,tij,tj->t", e, np.linalg.inv(Ps), e)
+    return FilterTrace(problem.scenario.name, f.name, n_particles if name == "pf" else None, run.seed, xs, Ps,
+                       nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
+                       float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds)
+
+
+def chi2_band(dof_per_run: int, runs: int) -> tuple[float, float]:
+    """95% band for the average of ``runs`` χ²(dof_per_run) variables."""
+    n = dof_per_run * runs
+    return float(chi2.ppf(0.025, n) / runs), float(chi2.ppf(0.975, n) / runs)
+
+
+def _mean_ci(v: np.ndarray) -> tuple[float, float]:
+    v = np.asarray(v, dtype=float)
+    ci = 1.96 * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+    return float(v.mean()), float(ci)
+
+
+def summarise(traces: list[FilterTrace]) -> dict:
+    """One table row from the traces of one (scenario, filter, N) over seeds."""
+    M = len(traces)
+    nees = np.stack([t.nees for t in traces]).mean(axis=0)  # run-average at each step
+    nis = np.stack([t.nis for t in traces]).mean(axis=0)
+    nees_band, nis_band = chi2_band(2, M), chi2_band(1, M)
+    pos, pos_ci = _mean_ci([t.pos_rmse for t in traces])
+    vel, vel_ci = _mean_ci([t.vel_rmse for t in traces])
+    ll, ll_ci = _mean_ci([t.loglik.sum() for t in traces])
+    steps = sum(len(t.nees) for t in traces)
+    return {"scenario": traces[0].scenario, "filter": traces[0].filter, "particles": traces[0].particles,
+            "seeds": M, "pos_rmse": pos, "pos_rmse_ci": pos_ci, "vel_rmse": vel, "vel_rmse_ci": vel_ci,
+            "nees": float(nees.mean()), "nees_lo": nees_band[0], "nees_hi": nees_band[1],
+            "nees_in_band": float(np.mean((nees >= nees_band[0]) & (nees <= nees_band[1]))),
+            "nis": float(nis.mean()), "nis_lo": nis_band[0], "nis_hi": nis_band[1],
+            "nis_in_band": float(np.mean((nis >= nis_band[0]) & (nis <= nis_band[1]))),
+            "us_per_step": 1e6 * sum(t.seconds for t in traces) / steps, "loglik": ll, "loglik_ci": ll_ci}
+
+
+@dataclass
+class CompareResult:
+    rows: list[dict]
+    traces: list[FilterTrace]
+    runs: dict  # scenario name -> list[CartRun]
+
+    def write(self, path: str | Path) -> Path:
+        """The table as CSV (``.csv``) or JSON (``.json``)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if path.suffix == ".json":
+            path.write_text(json.dumps(self.rows, indent=2))
+        elif path.suffix == ".csv":
+            with open(path, "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(self.rows[0]))
+                w.writeheader()
+                w.writerows(self.rows)
+        else:
+            raise ValueError(f"{path}: the table is written as .csv or .json")
+        return path
+
+
+def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismatch"),
+            filters: Iterable[str] = FILTERS, *, particles: Sequence[int] = (1000,),
+            seeds: Iterable[int] = range(10), steps: int | None = None, keep_clouds: int = 0,
+            progress: bool = False, **pf_kwargs) -> CompareResult:
+    """Run every applicable (scenario, filter, N) on every seed; rows aggregate over seeds."""
+    import dataclasses
+
+    from .cart import get_scenario
+    seeds = list(seeds)
+    filters = list(filters)
+    for f in filters:
+        if f not in FILTERS:
+            raise ValueError(f"filter must be one of {list(FILTERS)}, got {f!r}")
+    for n in particles:
+        if int(n) < 1:
+            raise ValueError(f"particle counts must be >= 1, got {n}")
+    jobs = []
+    problems = {}
+    for name in scenarios:
+        sc = get_scenario(name)
+        if steps is not None:
+            sc = dataclasses.replace(sc, steps=int(steps))
+        problems[sc.name] = (CartProblem(sc), None)
+        for f in filters:
+            if applicable(f, problems[sc.name][0]):
+                for n in (particles if f == "pf" else [None]):
+                    jobs.append((sc.name, f, n))
+    runs = {name: prob.simulate(seeds) for name, (prob, _) in problems.items()}
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(jobs) * len(seeds), unit="run", leave=False)
+    rows, traces = [], []
+    for sc_name, f, n in jobs:
+        prob = problems[sc_name][0]
+        group = []
+        for run in runs[sc_name]:
+            group.append(run_filter(f, prob, run, n or 0, keep_clouds=keep_clouds, **pf_kwargs))
+            if bar is not None:
+                bar.update(1)
+        rows.append(summarise(group))
+        traces += group
+    if bar is not None:
+        bar.close()
+    return CompareResult(rows, traces, runs)
+
+
+def markdown_table(rows: list[dict]) -> str:
+    head = ("| scenario | filter | N | pos RMSE (95% CI) | vel RMSE (95% CI) | NEES [band] in-band | "
+            "NIS [band] in-band | µs/step | log-lik |")
+    out = [head, "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        out.append(
+            f"| {r['scenario']} | {r['filter']} | {r['particles'] or ''} | {r['pos_rmse']:.4f} ± {r['pos_rmse_ci']:.4f} "
+            f"| {r['vel_rmse']:.4f} ± {r['vel_rmse_ci']:.4f} | {r['nees']:.2f} [{r['nees_lo']:.2f}, {r['nees_hi']:.2f}] "
+            f"{100 * r['nees_in_band']:.0f}% | {r['nis']:.2f} [{r['nis_lo']:.2f}, {r['nis_hi']:.2f}] "
+            f"{100 * r['nis_in_band']:.0f}% | {r['us_per_step']:.0f} | {r['loglik']:.1f} |")
+    return "\n".join(out)

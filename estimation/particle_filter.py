@@ -1,0 +1,143 @@
+"""A vectorised bootstrap (SIR) particle filter, in filterpy's style.
+
+Overview
+--------
+The state is a cloud of N particles, an ``(N, d)`` array, with log-weights. Each
+step the user calls ``predict(u)`` then ``update(z)``::
+
+    predict:  x_i ← f(x_i, u, rng)                            (transition_fn, all particles at once)
+    update:   log w_i ← log w_i + log p(z | x_i)             (loglik_fn)
+              log p(z | z_1:k−1) ≈ log Σ_i W_i p(z | x_i)     (W the normalised weights before the update)
+              resample when ESS = 1 / Σ W_i² < ess_threshold · N
+
+Weights live on the log scale and are normalised with the max trick, so a
+measurement that every particle finds wildly unlikely does not make NaN: the
+weights still normalise, and if it is *impossible* under every particle
+(log-likelihood −inf everywhere) the update is skipped, ``log_likelihood`` is
+−inf and the filter goes on.
+
+After ``update``: ``x`` (weighted mean), ``P`` (weighted covariance), ``ess``,
+``log_likelihood`` and ``total_log_likelihood`` (the particle estimate of the
+log marginal likelihood, unbiased on the natural scale). No Python loop runs
+over particles; all randomness comes from the filter's ``Generator``.
+
+Example::
+
+    import numpy as np
+    from estimation import ParticleFilter
+    rng = np.random.default_rng(0)
+    pf = ParticleFilter(rng.normal(size=(1000, 1)),
+                        transition_fn=lambda p, u, rng: p + 0.1 * rng.standard_normal(p.shape),
+                        loglik_fn=lambda p, z: -0.5 * ((z[0] - p[:, 0]) / 0.2) ** 2,
+                        seed=1)
+    pf.predict(); pf.update(np.array([0.3])); pf.x, pf.P
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from .resampling import get_scheme
+
+
+class ParticleFilter:
+    """Bootstrap particle filter over an ``(N, d)`` particle array (see the module docstring)."""
+
+    def __init__(self, particles: np.ndarray, transition_fn: Callable, loglik_fn: Callable, *,
+                 resample: str = "systematic", ess_threshold: float = 0.5, roughening: float = 0.0,
+                 seed: int | np.random.Generator | None = None):
+        particles = np.array(particles, dtype=np.float64)
+        if particles.ndim == 1:
+            particles = particles[:, None]
+        if particles.ndim != 2 or particles.shape[0] < 1:
+            raise ValueError(f"particles must be an (N, d) array with N >= 1, got shape {particles.shape}")
+        if not np.all(np.isfinite(particles)):
+            raise ValueError("particles must be finite")
+        if not (isinstance(ess_threshold, (int, float)) and 0.0 < ess_threshold <= 1.0):
+            raise ValueError(f"ess_threshold must be in (0, 1], got {ess_threshold!r}")
+        if not (roughening >= 0.0 and math.isfinite(roughening)):
+            raise ValueError(f"roughening must be a finite number >= 0, got {roughening!r}")
+        if not callable(transition_fn) or not callable(loglik_fn):
+            raise ValueError("transition_fn and loglik_fn must be callables")
+        self.resample_fn = get_scheme(resample)
+        self.resample_name = resample
+        self.transition_fn, self.loglik_fn = transition_fn, loglik_fn
+        self.ess_threshold, self.roughening = float(ess_threshold), float(roughening)
+        self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.N, self.dim = particles.shape
+        self.particles = particles
+        self.logw = np.full(self.N, -math.log(self.N))
+        self.weights = np.full(self.N, 1.0 / self.N)
+        self.ess = float(self.N)
+        self.log_likelihood = 0.0
+        self.total_log_likelihood = 0.0
+        self.resampled = False
+        self.n_resamples = 0
+        self._estimate()
+
+    # -- filterpy-style API ------------------------------------------------------------------
+    def predict(self, u=None) -> None:
+        """Move every particle one step: ``particles = transition_fn(particles, u, rng)``."""
+        new = self.transition_fn(self.particles, u, self.rng)
+        if not isinstance(new, np.ndarray) or new.shape != (self.N, self.dim):
+            got = getattr(new, "shape", type(new).__name__)
+            raise ValueError(f"transition_fn must return an array of shape ({self.N}, {self.dim}), got {got}")
+        self.particles = new
+
+    def update(self, z) -> None:
+        """Weight by ``loglik_fn(particles, z)``, estimate, and resample if the ESS is low."""
+        z = np.asarray(z, dtype=np.float64)
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"measurement z must be finite, got {z!r}")
+        ll = self.loglik_fn(self.particles, z)
+        if not isinstance(ll, np.ndarray) or ll.shape != (self.N,):
+            got = getattr(ll, "shape", type(ll).__name__)
+            raise ValueError(f"loglik_fn must return an array of shape ({self.N},), got {got}")
+        lw = self.logw + ll
+        top = lw.max()
+        if math.isnan(top):
+            raise ValueError(f"loglik_fn returned NaN for {int(np.isnan(ll).sum())} of {self.N} particles")
+        if top == -math.inf:  # impossible under every particle: keep the weights, go on
+            self.log_likelihood = -math.inf
+            self.total_log_likelihood = -math.inf
+            self.resampled = False
+            return
+        w = np.exp(lw - top)
+        total = w.sum()
+        w /= total
+        # Σ_i W_prev,i p(z|x_i) = exp(top)·Σ exp(lw − top), since the previous log-weights were normalised.
+        self.log_likelihood = float(top + math.log(total))
+        self.total_log_likelihood += self.log_likelihood
+        self.logw = lw - (top + math.log(total))
+        self.weights = w
+        self.ess = float(1.0 / np.dot(w, w))
+        self._estimate()
+        self.resampled = self.ess < self.ess_threshold * self.N
+        if self.resampled:
+            self.resample()
+
+    def resample(self) -> None:
+        """Resample now with the chosen scheme; weights become uniform; optional roughening."""
+        idx = self.resample_fn(self.weights, self.rng)
+        self.particles = self.particles[idx]
+        self.logw = np.full(self.N, -math.log(self.N))
+        self.weights = np.full(self.N, 1.0 / self.N)
+        self.n_resamples += 1
+        if self.roughening > 0.0:
+            # Gordon et al. (1993): jitter with σ_j = K · range_j · N^(−1/d) against sample impoverishment.
+            spread = np.ptp(self.particles, axis=0) * self.roughening * self.N ** (-1.0 / self.dim)
+            self.particles = self.particles + self.rng.standard_normal(self.particles.shape) * spread
+
+    # -- estimates ---------------------------------------------------------------------------
+    def _estimate(self) -> None:
+        w, p = self.weights, self.particles
+        self.x = w @ p
+        d = p - self.x
+        self.P = (d.T * w) @ d
+
+    def __repr__(self) -> str:
+        return (f"ParticleFilter(N={self.N}, dim={self.dim}, resample={self.resample_name!r}, "
+                f"ess={self.ess:.1f}, x={np.array2string(self.x, precision=4)})")
