@@ -68,6 +68,11 @@ class ParticleFilter:
         self.ess_threshold, self.roughening = float(ess_threshold), float(roughening)
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.N, self.dim = particles.shape
+        # Work arrays are allocated once: fresh N-sized temporaries each step cost more in page faults
+        # than the arithmetic itself at N = 100,000. Attributes are updated in place: copy to keep them.
+        self._pool = (np.empty_like(particles), np.empty_like(particles))
+        self._dT, self._dwT = np.empty((self.dim, self.N)), np.empty((self.dim, self.N))
+        self._lw = np.empty(self.N)
         self.particles = particles
         self.logw = np.full(self.N, -math.log(self.N))
         self.weights = np.full(self.N, 1.0 / self.N)
@@ -96,7 +101,7 @@ class ParticleFilter:
         if not isinstance(ll, np.ndarray) or ll.shape != (self.N,):
             got = getattr(ll, "shape", type(ll).__name__)
             raise ValueError(f"loglik_fn must return an array of shape ({self.N},), got {got}")
-        lw = self.logw + ll
+        lw = np.add(self.logw, ll, out=self._lw)
         top = lw.max()
         if math.isnan(top):
             raise ValueError(f"loglik_fn returned NaN for {int(np.isnan(ll).sum())} of {self.N} particles")
@@ -105,14 +110,16 @@ class ParticleFilter:
             self.total_log_likelihood = -math.inf
             self.resampled = False
             return
-        w = np.exp(lw - top)
+        w = np.subtract(lw, top, out=self.weights)
+        np.exp(w, out=w)
         total = w.sum()
-        w /= total
+        w *= 1.0 / total
         # Σ_i W_prev,i p(z|x_i) = exp(top)·Σ exp(lw − top), since the previous log-weights were normalised.
-        self.log_likelihood = float(top + math.log(total))
+        log_z = top + math.log(total)
+        self.log_likelihood = float(log_z)
         self.total_log_likelihood += self.log_likelihood
-        self.logw = lw - (top + math.log(total))
-        self.weights = w
+        lw -= log_z
+        self._lw, self.logw = self.logw, lw
         self.ess = float(1.0 / np.dot(w, w))
         self._estimate()
         self.resampled = self.ess < self.ess_threshold * self.N
@@ -122,9 +129,10 @@ class ParticleFilter:
     def resample(self) -> None:
         """Resample now with the chosen scheme; weights become uniform; optional roughening."""
         idx = self.resample_fn(self.weights, self.rng)
-        self.particles = self.particles[idx]
-        self.logw = np.full(self.N, -math.log(self.N))
-        self.weights = np.full(self.N, 1.0 / self.N)
+        out = self._pool[0] if self._pool[0] is not self.particles else self._pool[1]
+        self.particles = np.take(self.particles, idx, axis=0, out=out)
+        self.logw.fill(-math.log(self.N))
+        self.weights.fill(1.0 / self.N)
         self.n_resamples += 1
         if self.roughening > 0.0:
             # Gordon et al. (1993): jitter with σ_j = K · range_j · N^(−1/d) against sample impoverishment.
@@ -134,9 +142,13 @@ class ParticleFilter:
     # -- estimates ---------------------------------------------------------------------------
     def _estimate(self) -> None:
         w, p = self.weights, self.particles
-        self.x = w @ p
-        d = p - self.x
-        self.P = (d.T * w) @ d
+        self.x = x = w @ p
+        # Centre column by column into a (d, N) buffer: numpy broadcasts over an (N, 2) array's
+        # short rows several times slower. The loop runs over dimensions, not particles.
+        dT = self._dT
+        for i in range(self.dim):
+            np.subtract(p[:, i], x[i], out=dT[i])
+        self.P = np.multiply(dT, w, out=self._dwT) @ dT.T
 
     def __repr__(self) -> str:
         return (f"ParticleFilter(N={self.N}, dim={self.dim}, resample={self.resample_name!r}, "

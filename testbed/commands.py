@@ -7,6 +7,7 @@ import dataclasses
 import json
 import sys
 import tomllib
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -144,7 +145,44 @@ def _run_learn(args) -> int:
     return 0
 
 
+# -- estimate ----------------------------------------------------------------------------------
+def _csv_list(kind):
+    def parse(text: str):
+        try:
+            return [kind(t.strip()) for t in str(text).split(",") if t.strip()]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a comma-separated list, got {text!r}") from None
+    return parse
+
+
+def _setup_estimate(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--scenarios", type=_csv_list(str), default=["gaussian", "outliers", "range", "mismatch"],
+                   help="comma-separated: gaussian, outliers, range, mismatch")
+    p.add_argument("--filters", type=_csv_list(str), default=["kf", "ekf", "ukf", "pf"],
+                   help="comma-separated: kf, ekf, ukf, pf")
+    p.add_argument("--particles", type=_csv_list(int), default=[1000], help="comma-separated particle counts")
+    p.add_argument("--seeds", type=int, default=10, help="number of seeds (runs) per scenario")
+    p.add_argument("--steps", type=int, default=None, help="steps per run (scenario default 200)")
+    p.add_argument("--resample", default="systematic", help="multinomial, stratified, systematic, residual")
+    p.add_argument("--ess-threshold", type=float, default=0.5)
+    p.add_argument("--format", choices=["csv", "json"], default="csv", help="table file format")
+
+
+def _run_estimate(args) -> int:
+    from estimation.compare import compare, markdown_table
+    if args.seeds < 1:
+        raise CliError(f"--seeds must be >= 1, got {args.seeds}")
+    res = compare(args.scenarios, args.filters, particles=args.particles,
+                  seeds=range(args.seed, args.seed + args.seeds), steps=args.steps, progress=not args.quiet,
+                  resample=args.resample, ess_threshold=args.ess_threshold)
+    print(markdown_table(res.rows))
+    path = res.write(Path(args.out) / f"estimate.{args.format}")
+    print(f"table written to {path}")
+    return 0
+
+
 COMMANDS = {
+    "estimate": (_setup_estimate, _run_estimate, "compare the particle filter with filterpy's Kalman filters on the cart"),
     "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
     "demo": (_setup_demo, _run_demo, "the main job: a short tour of the testbed"),
     "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
