@@ -8,7 +8,9 @@ Subcommands: ``demo``, ``learn``, ``estimate``, ``replay``, ``view``, ``worlds``
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from pathlib import Path
 
 from . import commands
@@ -35,9 +37,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C, so open recordings are closed
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _terminate)
     try:
         commands.apply_config(args, parser)
         return int(args.run(args) or 0)

@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 import json
 import sys
+import time
 import tomllib
 from pathlib import Path
 
@@ -16,7 +17,11 @@ import sim
 from sim.layouts import shipped_layouts
 
 from .errors import CliError
-from .experiments import LearnConfig, learning_table, run_learning
+from .experiments import EstimateConfig, LearnConfig, learning_table, run_estimation, run_learning
+
+
+def stamp() -> str:
+    return time.strftime("%Y%m%d-%H%M%S")
 
 
 def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
@@ -65,27 +70,31 @@ def _setup_demo(p: argparse.ArgumentParser) -> None:
 
 
 def _run_demo(args) -> int:
-    rng = np.random.default_rng(args.seed)
-    env = gym.make("testbed/Maze-v0", layout="old_town")
-    obs, info = env.reset(seed=args.seed)
-    cells = [info["cell"]]
-    total = 0.0
-    for _ in range(50):
-        obs, r, term, trunc, info = env.step(int(rng.integers(5)))
-        total += r
-        cells.append(info["cell"])
-        if term or trunc:
-            break
-    print(f"maze old_town: 50 random steps, return {total:.0f}, visited {len(set(cells))} cells, "
-          f"robot at x={obs[0]:.2f} y={obs[1]:.2f}")
-    cart = gym.make("testbed/Cart-v0")
-    obs, info = cart.reset(seed=args.seed)
-    err = []
-    for _ in range(200):
-        u = np.clip(20.0 * (obs[2] - obs[0]) + 5.0 * (obs[3] - obs[1]), -10, 10)
-        obs, r, *_ = cart.step(np.array([u], dtype=np.float32))
-        err.append(obs[0] - obs[2])
-    print(f"cart: 200 steps of a PD controller, tracking RMSE {np.sqrt(np.mean(np.square(err))):.3f} m")
+    """Q-learning and SARSA on old_town, then PF against KF and UKF on the cart scenarios, all recorded."""
+    from estimation.compare import markdown_table
+    when = stamp()
+    runs = []
+    for algo in ("q-learning", "sarsa"):
+        cfg = LearnConfig(algorithm=algo, seed=args.seed)
+        if not args.quiet:
+            print(f"[demo] {algo} on Maze-v0 old_town, {cfg.episodes} episodes, every step recorded ...",
+                  file=sys.stderr)
+        runs.append(run_learning(cfg, out=args.out, stem=f"demo-{when}-learn-{algo}", progress=not args.quiet,
+                                 metadata={"demo": True}))
+    ecfg = EstimateConfig(filters=["kf", "ukf", "pf"], particles=[1000], seeds=10, seed=args.seed)
+    if not args.quiet:
+        print(f"[demo] PF vs KF and UKF on the cart: {', '.join(ecfg.scenarios)} x {ecfg.seeds} seeds ...",
+              file=sys.stderr)
+    result, rrd, table = run_estimation(ecfg, out=args.out, stem=f"demo-{when}-estimate", progress=not args.quiet,
+                                        metadata={"demo": True})
+    print("## Learning: the lost traveller's old town (Maze-v0, cell discretiser)\n")
+    print(learning_table(runs))
+    print("\n## Estimation: the cart on its rail (truth from MuJoCo)\n")
+    print(markdown_table(result.rows))
+    print(f"\ntable: {table}")
+    paths = [r.recording for r in runs] + [rrd]
+    print("recordings:\n" + "\n".join(f"  {p}" for p in paths))
+    print(open_hint(paths))
     return 0
 
 
@@ -134,15 +143,23 @@ def learn_configs(args) -> list[LearnConfig]:
 
 def _run_learn(args) -> int:
     runs = []
+    when = stamp()
     for cfg in learn_configs(args):
         if not args.quiet:
             print(f"training {cfg.algorithm} on {cfg.env} {cfg.env_kwargs} for {cfg.episodes} episodes ...",
                   file=sys.stderr)
-        runs.append(run_learning(cfg, progress=not args.quiet, out=args.out))
+        runs.append(run_learning(cfg, out=args.out, stem=f"learn-{when}-{cfg.algorithm}", progress=not args.quiet))
     print(learning_table(runs))
     for r in runs:
-        print(f"saved {r.saved}")
+        print(f"recording {r.recording}   Q-table {r.saved}")
+    print(open_hint([r.recording for r in runs]))
     return 0
+
+
+def open_hint(paths: list[Path]) -> str:
+    from sim.recording import viewer_command
+    cmd, _ = viewer_command(paths[0])
+    return (f"inspect: testbed replay {paths[0]}   open: {' '.join(cmd[:-1])} {' '.join(str(p) for p in paths)}")
 
 
 # -- estimate ----------------------------------------------------------------------------------
@@ -169,21 +186,70 @@ def _setup_estimate(p: argparse.ArgumentParser) -> None:
 
 
 def _run_estimate(args) -> int:
-    from estimation.compare import compare, markdown_table
-    if args.seeds < 1:
-        raise CliError(f"--seeds must be >= 1, got {args.seeds}")
-    res = compare(args.scenarios, args.filters, particles=args.particles,
-                  seeds=range(args.seed, args.seed + args.seeds), steps=args.steps, progress=not args.quiet,
-                  resample=args.resample, ess_threshold=args.ess_threshold)
-    print(markdown_table(res.rows))
-    path = res.write(Path(args.out) / f"estimate.{args.format}")
-    print(f"table written to {path}")
+    from estimation.compare import markdown_table
+    cfg = EstimateConfig(scenarios=args.scenarios, filters=args.filters, particles=args.particles, seeds=args.seeds,
+                         steps=args.steps, resample=args.resample, ess_threshold=args.ess_threshold, seed=args.seed)
+    result, rrd, table = run_estimation(cfg, out=args.out, stem=f"estimate-{stamp()}", progress=not args.quiet,
+                                        table_format=args.format)
+    print(markdown_table(result.rows))
+    print(f"table {table}   recording {rrd}")
+    print(open_hint([rrd]))
+    return 0
+
+
+# -- replay and view ---------------------------------------------------------------------------
+def _setup_replay(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, help="a .rrd recording")
+    p.add_argument("--verify", action="store_true",
+                   help="re-run the simulation from the recorded config, seeds and actions; compare bit for bit")
+
+
+def _read(path: Path):
+    from sim.recording import RecordingError, read_recording
+    try:
+        return read_recording(path)
+    except RecordingError as exc:
+        raise CliError(str(exc), 2) from None
+
+
+def _run_replay(args) -> int:
+    from sim.recording import summarise, verify_recording
+    rec = _read(args.file)
+    print(summarise(rec))
+    if args.verify:
+        ok, message = verify_recording(rec)
+        print(("verify: OK, " if ok else "verify: FAILED, ") + message)
+        return 0 if ok else 1
+    return 0
+
+
+def _setup_view(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, help="a .rrd recording")
+
+
+def _run_view(args) -> int:
+    import shutil
+    import subprocess
+
+    from sim.recording import viewer_command
+    _read(args.file)  # a clear error for a bad file, before anything is started
+    cmd, has_screen = viewer_command(args.file)
+    exe = shutil.which("rerun")
+    if has_screen and exe:
+        subprocess.Popen([exe, *cmd[1:]], start_new_session=True)
+        print(f"opened {args.file} in the rerun viewer")
+    else:
+        why = "no screen here" if not has_screen else "the rerun command is not on PATH"
+        print(f"{why}; open it with:  {' '.join(cmd)}")
     return 0
 
 
 COMMANDS = {
+    "replay": (_setup_replay, _run_replay, "summarise a recording from the terminal (and --verify it)"),
+    "view": (_setup_view, _run_view, "open a recording in the rerun viewer, or print how to"),
     "estimate": (_setup_estimate, _run_estimate, "compare the particle filter with filterpy's Kalman filters on the cart"),
     "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
-    "demo": (_setup_demo, _run_demo, "the main job: a short tour of the testbed"),
+    "demo": (_setup_demo, _run_demo, "the main job: train Q-learning and SARSA on old_town, compare PF with "
+                                     "KF and UKF on the cart, record everything"),
     "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
 }

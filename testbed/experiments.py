@@ -14,10 +14,16 @@ from pathlib import Path
 import gymnasium as gym
 from gymnasium import spaces
 
+import rerun as rr
+
 import sim  # noqa: F401  (registers the environments)
+from estimation.compare import compare
+from estimation.record import log_comparison
 from learning import (Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax, TabularAgent, evaluate,
                       make_agent, train)
+from learning.record import episode_logger, log_policy_arrows, log_q_table
 from sim.discretize import MazeCells, cart_discretizer, discretize
+from sim.recording import Recorder, RecordRun
 
 
 @dataclass
@@ -45,22 +51,23 @@ class LearnConfig:
     seed: int = 0
 
 
-def make_world(env_id: str, env_kwargs: dict, discretizer: str | dict = "auto") -> gym.Env:
-    """``gym.make(env_id, **env_kwargs)`` with a discretiser: ``auto`` picks the cell one for mazes,
-    the force/error one for the cart, none for envs that are already discrete."""
+def make_world(env_id: str, env_kwargs: dict, discretizer: str | dict = "auto", recorder=None) -> gym.Env:
+    """``gym.make(env_id, **env_kwargs)``, recorded when a recorder is given, with a discretiser:
+    ``auto`` picks the cell one for mazes, the force/error one for the cart, none for discrete envs."""
     try:
         env = gym.make(env_id, **env_kwargs)
     except gym.error.Error as exc:
         raise ValueError(f"environment {env_id!r}: {exc}") from None
     except TypeError as exc:
         raise ValueError(f"environment {env_id!r}: bad keyword arguments {env_kwargs}: {exc}") from None
+    if recorder is not None:  # innermost: it sees the raw actions that replay --verify re-runs
+        env = RecordRun(env, recorder, env_id=env_id, env_kwargs=env_kwargs)
     if isinstance(discretizer, dict):
         return discretize(env, discretizer)
     if discretizer == "auto":
         if isinstance(env.observation_space, spaces.Discrete) and isinstance(env.action_space, spaces.Discrete):
             return env
-        name = getattr(env.unwrapped.spec, "id", "") or ""
-        discretizer = "maze_cells" if "Maze" in name else "cart" if "Cart" in name else "none"
+        discretizer = "maze_cells" if "Maze" in env_id else "cart" if "Cart" in env_id else "none"
     if discretizer == "maze_cells":
         return MazeCells(env)
     if discretizer == "cart":
@@ -97,27 +104,47 @@ class LearnRun:
     result: object
     evaluation: object
     saved: Path | None = None
+    recording: Path | None = None
 
 
-def run_learning(cfg: LearnConfig, *, progress: bool = False, callback=None, out: Path | None = None,
-                 tag: str = "learn") -> LearnRun:
-    """Train ``cfg.algorithm`` on ``cfg.env``, evaluate greedily, save the agent under ``out``."""
-    env = make_world(cfg.env, cfg.env_kwargs, cfg.discretizer)
-    n_s = getattr(env.observation_space, "n", None)
-    n_a = getattr(env.action_space, "n", None)
-    if n_s is None or n_a is None:
-        raise ValueError(f"{cfg.env} has spaces {env.observation_space} / {env.action_space}: "
-                         "choose a discretizer (maze_cells, cart)")
-    agent = make_agent(cfg.algorithm, int(n_s), int(n_a), alpha=cfg.alpha, gamma=cfg.gamma,
-                       policy=make_policy(cfg), q_init=cfg.q_init, omega=cfg.omega, seed=cfg.seed)
-    result = train(env, agent, cfg.episodes, seed=cfg.seed, max_steps=cfg.max_steps, callback=callback,
-                   progress=progress)
-    evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps)
-    saved = None
-    if out is not None:
-        saved = agent.save(Path(out) / f"{tag}-{cfg.algorithm}.npz", env_id=cfg.env, env_kwargs=cfg.env_kwargs,
+def unique_path(folder: Path, stem: str, suffix: str) -> Path:
+    """``folder/stem.suffix``, or ``stem-2``, ``stem-3``… when that exists already."""
+    path = Path(folder) / f"{stem}{suffix}"
+    k = 2
+    while path.exists():
+        path = Path(folder) / f"{stem}-{k}{suffix}"
+        k += 1
+    return path
+
+
+def run_learning(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False,
+                 metadata: dict | None = None) -> LearnRun:
+    """Train ``cfg.algorithm`` on ``cfg.env`` with every step recorded to ``out/stem.rrd``,
+    evaluate greedily, save the agent to ``out/stem.npz``."""
+    rrd = unique_path(out, stem, ".rrd")
+    with Recorder(rrd, kind="learn", metadata={"kind": "learn", "seed": cfg.seed, "config": config_dict(cfg),
+                                               **(metadata or {})}) as recorder:
+        env = make_world(cfg.env, cfg.env_kwargs, cfg.discretizer, recorder=recorder)
+        n_s = getattr(env.observation_space, "n", None)
+        n_a = getattr(env.action_space, "n", None)
+        if n_s is None or n_a is None:
+            raise ValueError(f"{cfg.env} has spaces {env.observation_space} / {env.action_space}: "
+                             "choose a discretizer (maze_cells, cart)")
+        agent = make_agent(cfg.algorithm, int(n_s), int(n_a), alpha=cfg.alpha, gamma=cfg.gamma,
+                           policy=make_policy(cfg), q_init=cfg.q_init, omega=cfg.omega, seed=cfg.seed)
+        result = train(env, agent, cfg.episodes, seed=cfg.seed, max_steps=cfg.max_steps,
+                       callback=episode_logger(recorder, agent), progress=progress)
+        evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps)
+        log_q_table(recorder, agent)
+        if isinstance(env, MazeCells):
+            log_policy_arrows(recorder, agent, env.layout, env.headings)
+        for key, value in (("mean_return", evaluation.mean_return), ("success_rate", evaluation.success_rate),
+                           ("mean_length", evaluation.mean_length)):
+            recorder.log(f"learning/eval/{key}", rr.Scalars(value), step=result.steps)
+        saved = agent.save(rrd.with_suffix(".npz"), env_id=cfg.env, env_kwargs=cfg.env_kwargs,
                            discretizer=getattr(env, "discretizer_spec", None))
-    return LearnRun(cfg, env, agent, result, evaluation, saved)
+        env.close()
+    return LearnRun(cfg, env, agent, result, evaluation, saved, rrd)
 
 
 def learning_table(runs: list[LearnRun]) -> str:
@@ -131,6 +158,38 @@ def learning_table(runs: list[LearnRun]) -> str:
                     f"{r.result.steps} | {e.mean_return:.2f} ± {e.ci95:.2f} | {100 * e.success_rate:.0f}% | "
                     f"{e.mean_length:.1f} |")
     return "\n".join(rows)
+
+
+@dataclass
+class EstimateConfig:
+    """All the knobs of one estimator comparison, in one place."""
+
+    scenarios: list = field(default_factory=lambda: ["gaussian", "outliers", "range", "mismatch"])
+    filters: list = field(default_factory=lambda: ["kf", "ekf", "ukf", "pf"])
+    particles: list = field(default_factory=lambda: [1000])
+    seeds: int = 10
+    steps: int | None = None
+    resample: str = "systematic"
+    ess_threshold: float = 0.5
+    seed: int = 0
+    cloud_every: int = 10
+
+
+def run_estimation(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool = False,
+                   metadata: dict | None = None, table_format: str = "csv"):
+    """Compare the filters, record truth, readings, estimates and particles to ``out/stem.rrd``
+    and write the table to ``out/stem.csv`` (or ``.json``)."""
+    if cfg.seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {cfg.seeds}")
+    rrd = unique_path(out, stem, ".rrd")
+    with Recorder(rrd, kind="estimate", metadata={"kind": "estimate", "seed": cfg.seed, "config": config_dict(cfg),
+                                                  **(metadata or {})}) as recorder:
+        result = compare(cfg.scenarios, cfg.filters, particles=cfg.particles,
+                         seeds=range(cfg.seed, cfg.seed + cfg.seeds), steps=cfg.steps, keep_clouds=cfg.cloud_every,
+                         progress=progress, resample=cfg.resample, ess_threshold=cfg.ess_threshold)
+        log_comparison(recorder, result)
+    table = result.write(rrd.with_suffix("." + table_format))
+    return result, rrd, table
 
 
 def config_dict(cfg) -> dict:

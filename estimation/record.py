@@ -1,0 +1,74 @@
+"""Recording estimator comparisons with :class:`sim.recording.Recorder`.
+
+For each scenario and each of the first ``max_runs`` seeds it logs, on the ``step``
+and ``sim_time`` timelines:
+
+- ``/estimation/<scenario>/seed<k>/truth`` — position and velocity from MuJoCo;
+- ``…/measurement`` — the sensor readings;
+- ``…/<filter>/position`` and ``…/velocity`` — ``[x − 2σ, x, x + 2σ]``: the estimate and its band;
+- ``/particles/<scenario>/seed<k>`` — the particle cloud in the (position, velocity) plane,
+  coloured by weight, every ``cloud_every`` steps;
+- ``/world/bodies/cart`` — the true cart moving on its rail (first scenario, first seed),
+  over the cart's static geometry;
+- ``/estimation/summary/...`` — each row's RMSE, and the whole table as a text document.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import rerun as rr
+
+from sim.recording import Recorder, log_world
+
+from .compare import CompareResult, markdown_table
+
+
+def _weight_colors(w: np.ndarray) -> np.ndarray:
+    r = w / w.max() if w.max() > 0 else w
+    rgb = np.stack([255 * r, 80 + 100 * (1 - r), 255 * (1 - r)], axis=1)
+    return np.clip(rgb, 0, 255).astype(np.uint8)
+
+
+def log_comparison(recorder: Recorder, result: CompareResult, *, max_runs: int = 2) -> None:
+    import mujoco
+    recorder.static("meta/table", rr.TextDocument(markdown_table(result.rows), media_type=rr.MediaType.MARKDOWN))
+    first = True
+    for scenario, runs in result.runs.items():
+        for run in runs[:max_runs]:
+            base = f"estimation/{scenario}/seed{run.seed}"
+            for k in range(len(run.truth)):
+                t = float(run.times[k])
+                recorder.scalars(f"{base}/truth", run.truth[k].copy(), step=k, sim_time=t)
+                recorder.scalars(f"{base}/measurement", run.measurements[k].copy(), step=k, sim_time=t)
+            if first:
+                from .cart import CartProblem
+                model = CartProblem(scenario).model
+                data = mujoco.MjData(model)
+                log_world(recorder, model, data)
+                cart = model.body("cart").id
+                z0 = float(model.body_pos[cart][2])
+                for k in range(len(run.truth)):
+                    recorder.transform("world/bodies/cart", np.array([run.truth[k, 0], 0.0, z0]),
+                                       np.array([0.0, 0.0, 0.0, 1.0]), step=k, sim_time=float(run.times[k]))
+                first = False
+    for tr in result.traces:
+        runs = result.runs[tr.scenario]
+        if tr.seed not in [r.seed for r in runs[:max_runs]]:
+            continue
+        run = next(r for r in runs if r.seed == tr.seed)
+        name = tr.filter + (f"-{tr.particles}" if tr.particles else "")
+        base = f"estimation/{tr.scenario}/seed{tr.seed}/{name}"
+        for k in range(len(tr.x)):
+            t = float(run.times[k])
+            sd = np.sqrt(np.maximum(np.diag(tr.P[k]), 0.0))
+            for i, label in enumerate(("position", "velocity")):
+                recorder.scalars(f"{base}/{label}", np.array([tr.x[k, i] - 2 * sd[i], tr.x[k, i],
+                                                              tr.x[k, i] + 2 * sd[i]]), step=k, sim_time=t)
+        for k, particles, weights in tr.clouds:
+            recorder.log(f"particles/{tr.scenario}/seed{tr.seed}/{name}",
+                         rr.Points2D(particles.copy(), colors=_weight_colors(weights), radii=0.003),
+                         step=k, sim_time=float(run.times[k]))
+    for row in result.rows:
+        name = row["filter"] + (f"-{row['particles']}" if row["particles"] else "")
+        recorder.log(f"estimation/summary/{row['scenario']}/{name}/pos_rmse", rr.Scalars(row["pos_rmse"]), step=0)
+    recorder.flush()
