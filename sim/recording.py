@@ -111,6 +111,59 @@ class _Buffer:
     extra: list = field(default_factory=list)
 
 
+class StepTable:
+    """Per-step rows for several entities at once, in one preallocated float64 array.
+
+    A recorder that logs a dozen values every step pays for each Python call and each
+    list-to-array conversion; a table row is filled in place and flushed as one
+    ``send_columns`` per entity. ``layout`` maps entity -> (kind, width, index offset), kind
+    ``"scalars"`` or ``"pose"`` (7 columns: position, then quaternion w, x, y, z as MuJoCo
+    gives it). ``offset`` shifts that entity's step index (a pose taken after step k is the
+    pose at the start of step k + 1).
+    """
+
+    def __init__(self, layout: dict[str, tuple[str, int, int]], capacity: int = 4096):
+        self.slices: dict[str, tuple[str, slice, int]] = {}
+        start = 0
+        for entity, (kind, width, offset) in layout.items():
+            self.slices[entity] = (kind, slice(start, start + width), offset)
+            start += width
+        self.data = np.zeros((capacity, start))
+        self.steps = np.zeros(capacity, dtype=np.int64)
+        self.times = np.zeros(capacity)
+        self.n = 0
+
+    def columns(self, entity: str) -> slice:
+        return self.slices[entity][1]
+
+    def row(self, step: int, sim_time: float) -> np.ndarray:
+        """The next row to fill (a view into the table)."""
+        i = self.n
+        self.steps[i], self.times[i] = step, sim_time
+        self.n = i + 1
+        return self.data[i]
+
+    @property
+    def full(self) -> bool:
+        return self.n == len(self.steps)
+
+    def send(self, rec: rr.RecordingStream) -> None:
+        n = self.n
+        if not n:
+            return
+        for entity, (kind, cols, offset) in self.slices.items():
+            block = self.data[:n, cols]
+            indexes = [rr.TimeColumn("step", sequence=self.steps[:n] + offset),
+                       rr.TimeColumn("sim_time", duration=self.times[:n])]
+            if kind == "pose":
+                columns = rr.Transform3D.columns(translation=block[:, 0:3].copy(),
+                                                 quaternion=block[:, [4, 5, 6, 3]])  # wxyz -> xyzw
+            else:
+                columns = rr.Scalars.columns(scalars=block.copy())
+            rec.send_columns(entity, indexes=indexes, columns=columns)
+        self.n = 0
+
+
 class Recorder:
     """One run's rerun stream, saved to ``path`` (see the module docstring).
 
@@ -129,6 +182,7 @@ class Recorder:
         self.rec.save(str(self.path), default_blueprint=default_blueprint(kind))
         self.flush_seconds, self.flush_rows = float(flush_seconds), int(flush_rows)
         self._buffers: dict[str, _Buffer] = {}
+        self._tables: list[StepTable] = []
         self._pending = 0
         self._last_flush = time.monotonic()
         self.closed = False
@@ -184,6 +238,20 @@ class Recorder:
         buf.extra.append(quaternion_xyzw)
         self._tick()
 
+    def table(self, layout: dict[str, tuple[str, int, int]], capacity: int = 4096) -> StepTable:
+        """A :class:`StepTable` flushed with this recorder; fill rows with :meth:`StepTable.row`
+        and call :meth:`tick` after each."""
+        t = StepTable(layout, capacity)
+        self._tables.append(t)
+        return t
+
+    def tick(self, table: StepTable | None = None) -> None:
+        """Count one buffered row; flush when a table is full, or about once a second."""
+        if table is not None and table.full:
+            self.flush()
+        else:
+            self._tick()
+
     def _tick(self) -> None:
         self._pending += 1
         if self._pending >= self.flush_rows or time.monotonic() - self._last_flush > self.flush_seconds:
@@ -191,6 +259,8 @@ class Recorder:
 
     def flush(self) -> None:
         """Send every buffered column and push it to the file."""
+        for t in self._tables:
+            t.send(self.rec)
         for entity, buf in self._buffers.items():
             if not buf.values:
                 continue
@@ -339,6 +409,21 @@ class RecordRun(gym.Wrapper):
         if self.model is not None:
             self._moving = log_world(recorder, self.model, self.data)
             self._entities = [body_entity(self.model, b) for b in self._moving]
+        width = lambda space: int(np.prod(space.shape)) if space.shape else 1  # noqa: E731
+        layout = {"actions": ("scalars", width(env.action_space), 0), "metrics/reward": ("scalars", 1, 0),
+                  "metrics/return": ("scalars", 1, 0),
+                  "sensors/observation": ("scalars", width(env.observation_space), 0)}
+        if self.model is not None:
+            layout["physics/qpos"] = ("scalars", self.model.nq, 0)
+            layout["physics/qvel"] = ("scalars", self.model.nv, 0)
+            for entity in self._entities:
+                layout[entity] = ("pose", 7, 1)  # taken after step k: the pose at the start of step k + 1
+        self._table = recorder.table(layout)
+        c = self._table.columns
+        self._cols = (c("actions"), c("metrics/reward").start, c("metrics/return").start, c("sensors/observation"),
+                      c("physics/qpos") if self.model is not None else None,
+                      c("physics/qvel") if self.model is not None else None,
+                      [c(e) for e in self._entities])
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._end_episode()
@@ -356,18 +441,25 @@ class RecordRun(gym.Wrapper):
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
-        k, rec = self.step_index, self.recorder
-        t = self.data.time if self.data is not None else float(k)
+        d = self.data
         self._return += float(reward)
-        rec.scalars("actions", np.array(action, dtype=np.float64).reshape(-1), step=k, sim_time=t)
-        rec.scalars("metrics/reward", float(reward), step=k, sim_time=t)
-        rec.scalars("metrics/return", self._return, step=k, sim_time=t)
-        rec.scalars("sensors/observation", np.array(obs, dtype=np.float64).reshape(-1), step=k, sim_time=t)
-        if self.data is not None:
-            rec.scalars("physics/qpos", self.data.qpos.copy(), step=k, sim_time=t)
-            rec.scalars("physics/qvel", self.data.qvel.copy(), step=k, sim_time=t)
-        self._record_pose(k + 1, t)  # the pose at the start of step k + 1
+        row = self._table.row(self.step_index, d.time if d is not None else float(self.step_index))
+        act, rew, ret, ob, qp, qv, poses = self._cols
+        row[act] = action
+        row[rew] = reward
+        row[ret] = self._return
+        row[ob] = obs
+        if d is not None:
+            row[qp] = d.qpos
+            row[qv] = d.qvel
+            xpos, xquat = d.xpos, d.xquat
+            for b, cols in zip(self._moving, poses):
+                row[cols.start:cols.start + 3] = xpos[b]
+                row[cols.start + 3:cols.stop] = xquat[b]
+            if self._moving:
+                self._trail.append(xpos[self._moving[0]].tolist())
         self.step_index += 1
+        self.recorder.tick(self._table)
         return obs, reward, terminated, truncated, info
 
     def _record_pose(self, k: int | None = None, t: float | None = None) -> None:
@@ -379,7 +471,7 @@ class RecordRun(gym.Wrapper):
         for b, entity in zip(self._moving, self._entities):
             self.recorder.transform(entity, d.xpos[b].copy(), _xyzw(d.xquat[b]), step=k, sim_time=t)
         if self._moving:
-            self._trail.append(d.xpos[self._moving[0]].copy())
+            self._trail.append(d.xpos[self._moving[0]].tolist())
 
     def _end_episode(self) -> None:
         if self.episode >= 0:
