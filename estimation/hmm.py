@@ -1,0 +1,309 @@
+"""Hidden Markov models: forward, backward, forward-backward, Viterbi, Baum-Welch, sampling.
+
+Conventions
+-----------
+``pi`` is ``(K,)``; ``A`` is ``(K, K)`` with ``A[i, j] = P(j | i)`` — or ``(T−1, K, K)`` for
+a time-varying chain, ``A[t]`` taking step t to t+1 (a robot whose transition depends on
+the commanded action); ``B`` is ``(K, M)`` with ``B[i, o] = P(o | i)``; ``obs`` is a
+sequence of symbols in ``0..M−1``. Every input is validated (rows sum to one, shapes
+agree, symbols in range) with a ``ValueError`` that names it.
+
+::
+
+    alpha, loglik = forward(pi, A, B, obs)        # alpha[t] = P(state_t | obs_0..t),  loglik = log P(obs)
+    beta = backward(A, B, obs)                    # beta[t] ∝ P(obs_t+1..T−1 | state_t), rows rescaled
+    gamma, loglik = forward_backward(pi, A, B, obs)   # gamma[t] = P(state_t | obs)
+    path, logprob = viterbi(pi, A, B, obs)        # argmax_path P(path, obs), in log space
+    fit = baum_welch(sequences, K, M, n_iter=100, tol=1e-6, seed=0)
+    states, obs = sample(pi, A, B, T, rng)
+
+The recursions are vectorised over states; the loops over time carry two numpy calls a
+step, rescaling every few steps (and every step when values would underflow), and the
+posteriors and expected counts are formed afterwards in whole-array operations.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+_BLOCK = 8  # steps between rescalings in the recursions
+_TINY = 1e-280
+
+
+def _stochastic(name: str, P: np.ndarray, axis: int = -1) -> None:
+    if not np.all(np.isfinite(P)) or np.any(P < 0):
+        raise ValueError(f"{name} must hold finite probabilities >= 0")
+    sums = P.sum(axis=axis)
+    bad = np.flatnonzero(np.abs(sums - 1.0) > 1e-8)
+    if bad.size:
+        i = np.unravel_index(bad[0], sums.shape)
+        raise ValueError(f"{name}: row {tuple(int(v) for v in i) if len(i) > 1 else int(i[0])} sums to "
+                         f"{float(sums[i]):.6g}, not 1")
+
+
+def check_hmm(pi, A, B, obs=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Validated float arrays (and the observations as ints); ``ValueError`` naming what is wrong."""
+    pi = np.asarray(pi, dtype=np.float64)
+    A = np.asarray(A, dtype=np.float64)
+    B = np.asarray(B, dtype=np.float64)
+    if pi.ndim != 1 or pi.size < 1:
+        raise ValueError(f"pi must be a (K,) vector, got shape {pi.shape}")
+    K = pi.size
+    if A.shape[-2:] != (K, K) or A.ndim not in (2, 3):
+        raise ValueError(f"A must be (K, K) = ({K}, {K}) or (T-1, K, K), got shape {A.shape}")
+    if B.ndim != 2 or B.shape[0] != K:
+        raise ValueError(f"B must be (K, M) with K = {K}, got shape {B.shape}")
+    _stochastic("pi", pi[None, :])
+    _stochastic("A", A)
+    _stochastic("B", B)
+    if obs is None:
+        return pi, A, B, None
+    o = np.asarray(obs)
+    if o.ndim != 1 or o.size < 1:
+        raise ValueError(f"obs must be a non-empty 1-D sequence of symbols, got shape {o.shape}")
+    if o.dtype.kind not in "iu":
+        if o.dtype.kind == "f" and np.all(o == np.round(o)):
+            o = o.astype(np.int64)
+        else:
+            raise ValueError(f"obs must hold integer symbols, got dtype {o.dtype}")
+    bad = np.flatnonzero((o < 0) | (o >= B.shape[1]))
+    if bad.size:
+        raise ValueError(f"obs[{bad[0]}] = {o[bad[0]]} is not a symbol in 0..{B.shape[1] - 1}")
+    if A.ndim == 3 and A.shape[0] != o.size - 1:
+        raise ValueError(f"time-varying A must have T-1 = {o.size - 1} matrices, got {A.shape[0]}")
+    return pi, A, B, o.astype(np.intp)
+
+
+def _emissions(B: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(B[:, obs].T)  # (T, K): P(obs_t | state)
+
+
+def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
+    """Unnormalised-per-row forward messages and log P(obs) (−inf if impossible)."""
+    T, K = Bo.shape
+    u = np.empty((T, K))
+    np.multiply(pi, Bo[0], out=u[0])
+    s = u[0].sum()
+    if s <= 0.0:
+        u[:] = np.nan
+        return u, -math.inf
+    u[0] /= s
+    loglik = math.log(s)
+    varying = A.ndim == 3
+    dot, mul = np.dot, np.multiply
+    t = 1
+    while t < T:
+        end = min(t + _BLOCK, T)
+        for k in range(t, end):
+            dot(u[k - 1], A[k - 1] if varying else A, out=u[k])
+            mul(u[k], Bo[k], out=u[k])
+        s = u[end - 1].sum()
+        if s > _TINY:
+            u[end - 1] /= s
+            loglik += math.log(s)
+        else:  # near underflow: redo the block normalising every step
+            for k in range(t, end):
+                dot(u[k - 1], A[k - 1] if varying else A, out=u[k])
+                mul(u[k], Bo[k], out=u[k])
+                s = u[k].sum()
+                if s <= 0.0:  # this observation is impossible under the model
+                    u[k:] = np.nan
+                    return u, -math.inf
+                u[k] /= s
+                loglik += math.log(s)
+        t = end
+    return u, loglik
+
+
+def forward(pi, A, B, obs) -> tuple[np.ndarray, float]:
+    """Scaled forward pass: ``alpha[t]`` = P(state_t | obs_0..t) and ``loglik`` = log P(obs).
+
+    An observation impossible under the model gives ``loglik = -inf`` and NaN rows from there on.
+    """
+    pi, A, B, obs = check_hmm(pi, A, B, obs)
+    u, loglik = _forward_rows(pi, A, _emissions(B, obs))
+    with np.errstate(invalid="ignore"):
+        return u / u.sum(axis=1, keepdims=True), loglik
+
+
+def _backward_rows(A, Bo) -> np.ndarray:
+    T, K = Bo.shape
+    beta = np.empty((T, K))
+    beta[T - 1] = 1.0
+    tmp = np.empty(K)
+    varying = A.ndim == 3
+    dot, mul = np.dot, np.multiply
+    t = T - 2
+    while t >= 0:
+        end = max(t - _BLOCK, -1)
+        for k in range(t, end, -1):
+            mul(Bo[k + 1], beta[k + 1], out=tmp)
+            dot(A[k] if varying else A, tmp, out=beta[k])
+        m = beta[end + 1].max()
+        if m > _TINY:
+            beta[end + 1] /= m
+        else:
+            for k in range(t, end, -1):
+                mul(Bo[k + 1], beta[k + 1], out=tmp)
+                dot(A[k] if varying else A, tmp, out=beta[k])
+                m = beta[k].max()
+                if m > 0:
+                    beta[k] /= m
+        t = end
+    return beta
+
+
+def backward(A, B, obs) -> np.ndarray:
+    """Backward messages: ``beta[t, i]`` ∝ P(obs_t+1..T−1 | state_t = i); each row rescaled
+    (the scale cancels in every posterior)."""
+    K = np.asarray(B).shape[0]
+    _, A, B, obs = check_hmm(np.full(K, 1.0 / K), A, B, obs)
+    return _backward_rows(A, _emissions(B, obs))
+
+
+def forward_backward(pi, A, B, obs, *, pairwise: bool = False):
+    """Smoothed posteriors ``gamma[t]`` = P(state_t | obs) and ``loglik``.
+
+    With ``pairwise=True`` also returns ``xi`` = Σ_t P(state_t = i, state_t+1 = j | obs), the
+    expected transition counts that Baum-Welch needs, as ``(gamma, xi, loglik)``.
+    """
+    pi, A, B, obs = check_hmm(pi, A, B, obs)
+    Bo = _emissions(B, obs)
+    u, loglik = _forward_rows(pi, A, Bo)
+    if loglik == -math.inf:
+        raise ValueError("obs is impossible under the model (P(obs) = 0): no posterior exists")
+    alpha = u / u.sum(axis=1, keepdims=True)
+    beta = _backward_rows(A, Bo)
+    gamma = alpha * beta
+    gamma /= gamma.sum(axis=1, keepdims=True)
+    if not pairwise:
+        return gamma, loglik
+    W = Bo[1:] * beta[1:]  # (T-1, K)
+    if A.ndim == 2:
+        norm = np.einsum("tj,tj->t", alpha[:-1] @ A, W)
+        xi = A * ((alpha[:-1] / norm[:, None]).T @ W)
+    else:
+        norm = np.einsum("ti,tij,tj->t", alpha[:-1], A, W)
+        xi = np.einsum("ti,tij,tj->ij", alpha[:-1] / norm[:, None], A, W)
+    return gamma, xi, loglik
+
+
+def viterbi(pi, A, B, obs) -> tuple[np.ndarray, float]:
+    """The most probable state path and its log joint probability log P(path, obs), in log space."""
+    pi, A, B, obs = check_hmm(pi, A, B, obs)
+    T, K = obs.size, pi.size
+    with np.errstate(divide="ignore"):
+        logA, logBo, logpi = np.log(A), np.log(_emissions(B, obs)), np.log(pi)
+    varying = A.ndim == 3
+    logAT = np.ascontiguousarray(np.swapaxes(logA, -1, -2))  # [.., j, i]: the max over i runs along rows
+    back = np.empty((T, K), dtype=np.intp)
+    d = logpi + logBo[0]
+    tmp = np.empty((K, K))
+    flat = tmp.reshape(-1)
+    offsets = np.arange(K) * K
+    for t in range(1, T):
+        np.add(logAT[t - 1] if varying else logAT, d, out=tmp)
+        b = tmp.argmax(axis=1)  # argmax and a gather are faster in numpy than max along rows
+        back[t] = b
+        d = flat[b + offsets]
+        d += logBo[t]
+    path = np.empty(T, dtype=np.intp)
+    p = int(d.argmax())
+    logprob = float(d[p])
+    path[-1] = p
+    rows = back.tolist()
+    for t in range(T - 1, 0, -1):
+        p = rows[t][p]
+        path[t - 1] = p
+    return path, logprob
+
+
+def sample(pi, A, B, T: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``(states, obs)`` of length T drawn with ``rng``."""
+    pi, A, B, _ = check_hmm(pi, A, B)
+    if T < 1:
+        raise ValueError(f"T must be >= 1, got {T}")
+    if A.ndim == 3 and A.shape[0] != T - 1:
+        raise ValueError(f"time-varying A must have T-1 = {T - 1} matrices, got {A.shape[0]}")
+    u = rng.random(T)
+    cumA = np.cumsum(A, axis=-1)
+    states = np.empty(T, dtype=np.intp)
+    s = int(np.searchsorted(np.cumsum(pi), u[0], side="right"))
+    states[0] = min(s, pi.size - 1)
+    for t in range(1, T):
+        row = cumA[t - 1, states[t - 1]] if A.ndim == 3 else cumA[states[t - 1]]
+        states[t] = min(int(np.searchsorted(row, u[t], side="right")), pi.size - 1)
+    cumB = np.cumsum(B, axis=1)[states]
+    obs = np.minimum((rng.random(T)[:, None] >= cumB).sum(axis=1), B.shape[1] - 1)
+    return states, obs
+
+
+@dataclass
+class HMMFit:
+    """What :func:`baum_welch` returns."""
+
+    pi: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    loglik: list[float] = field(default_factory=list)  # log P(all sequences) before each update
+    converged: bool = False
+
+
+def baum_welch(sequences: Sequence[Sequence[int]], n_states: int, n_symbols: int, *, n_iter: int = 100,
+               tol: float = 1e-6, seed: int | None = None, init: tuple | None = None) -> HMMFit:
+    """EM for (pi, A, B) over one or many sequences; the log-likelihood history never decreases.
+
+    Starts from ``init = (pi, A, B)`` or, by default, Dirichlet draws from ``seed``. Stops
+    when an iteration improves the log-likelihood by less than ``tol`` or after ``n_iter``.
+    """
+    if n_states < 1 or n_symbols < 1:
+        raise ValueError(f"n_states and n_symbols must be >= 1, got {n_states} and {n_symbols}")
+    if n_iter < 1:
+        raise ValueError(f"n_iter must be >= 1, got {n_iter}")
+    if isinstance(sequences, np.ndarray) and sequences.ndim == 1:
+        sequences = [sequences]
+    seqs = [np.asarray(s) for s in sequences]
+    if not seqs:
+        raise ValueError("sequences must hold at least one sequence")
+    rng = np.random.default_rng(seed)
+    if init is None:
+        pi = rng.dirichlet(np.ones(n_states))
+        A = rng.dirichlet(np.ones(n_states), size=n_states)
+        B = rng.dirichlet(np.ones(n_symbols), size=n_states)
+    else:
+        pi, A, B, _ = check_hmm(*init)
+        if A.shape != (n_states, n_states) or B.shape != (n_states, n_symbols):
+            raise ValueError(f"init must be for {n_states} states and {n_symbols} symbols")
+    for i, s in enumerate(seqs):
+        try:
+            check_hmm(pi, A, B, s)
+        except ValueError as exc:
+            raise ValueError(f"sequences[{i}]: {exc}") from None
+    fit = HMMFit(pi, A, B)
+    for _ in range(n_iter):
+        pi_acc = np.zeros(n_states)
+        A_acc = np.zeros((n_states, n_states))
+        B_acc = np.zeros((n_states, n_symbols))
+        total = 0.0
+        for s in seqs:
+            gamma, xi, ll = forward_backward(pi, A, B, s, pairwise=True)
+            total += ll
+            pi_acc += gamma[0]
+            A_acc += xi
+            np.add.at(B_acc.T, s, gamma)
+        if fit.loglik and total - fit.loglik[-1] < tol:
+            fit.loglik.append(total)
+            fit.converged = True
+            break
+        fit.loglik.append(total)
+        pi = pi_acc / pi_acc.sum()
+        rows = A_acc.sum(axis=1, keepdims=True)
+        A = np.where(rows > 0, A_acc / np.where(rows > 0, rows, 1.0), A)  # an unvisited state keeps its row
+        rows = B_acc.sum(axis=1, keepdims=True)
+        B = np.where(rows > 0, B_acc / np.where(rows > 0, rows, 1.0), B)
+        fit.pi, fit.A, fit.B = pi, A, B
+    return fit

@@ -1,0 +1,144 @@
+import itertools
+import math
+
+import numpy as np
+import pytest
+
+from estimation.hmm import backward, baum_welch, check_hmm, forward, forward_backward, sample, viterbi
+
+
+def random_hmm(K, M, seed, T=None):
+    rng = np.random.default_rng(seed)
+    pi = rng.dirichlet(np.ones(K))
+    A = rng.dirichlet(np.ones(K), size=K) if T is None else rng.dirichlet(np.ones(K), size=(T - 1, K))
+    B = rng.dirichlet(np.ones(M), size=K)
+    return pi, A, B
+
+
+def brute_force(pi, A, B, obs):
+    """Every state path: joint probabilities, P(obs), the marginals and the best path."""
+    K, T = len(pi), len(obs)
+    joint = {}
+    for path in itertools.product(range(K), repeat=T):
+        p = pi[path[0]] * B[path[0], obs[0]]
+        for t in range(1, T):
+            At = A[t - 1] if A.ndim == 3 else A
+            p *= At[path[t - 1], path[t]] * B[path[t], obs[t]]
+        joint[path] = p
+    total = sum(joint.values())
+    gamma = np.zeros((T, K))
+    for path, p in joint.items():
+        for t, s in enumerate(path):
+            gamma[t, s] += p / total
+    best = max(joint, key=joint.get)
+    return total, gamma, best, joint[best]
+
+
+@pytest.mark.parametrize("K,M,T,seed,varying", [(2, 2, 5, 0, False), (3, 4, 6, 1, False), (4, 3, 5, 2, False),
+                                                (3, 2, 6, 3, True)])
+def test_equal_to_brute_force(K, M, T, seed, varying):
+    pi, A, B = random_hmm(K, M, seed, T if varying else None)
+    obs = np.random.default_rng(seed + 10).integers(M, size=T)
+    total, gamma_bf, best, best_p = brute_force(pi, A, B, obs)
+    alpha, ll = forward(pi, A, B, obs)
+    assert ll == pytest.approx(math.log(total), rel=1e-12)
+    gamma, ll2 = forward_backward(pi, A, B, obs)
+    np.testing.assert_allclose(gamma, gamma_bf, atol=1e-12)
+    assert ll2 == pytest.approx(ll)
+    path, logprob = viterbi(pi, A, B, obs)
+    assert tuple(path) == best and logprob == pytest.approx(math.log(best_p), rel=1e-12)
+    # filtering = smoothing at the last step, and each prefix's forward equals its own smoothing end
+    np.testing.assert_allclose(alpha[-1], gamma_bf[-1], atol=1e-12)
+    for t in range(1, T):
+        a_t, _ = forward(pi, A[: t] if varying else A, B, obs[: t + 1])
+        np.testing.assert_allclose(alpha[t], a_t[-1], atol=1e-12)
+
+
+def test_pairwise_posteriors_against_brute_force():
+    pi, A, B = random_hmm(3, 3, 5)
+    obs = np.array([0, 2, 1, 1, 0])
+    K, T = 3, 5
+    joint = {}
+    for path in itertools.product(range(K), repeat=T):
+        p = pi[path[0]] * B[path[0], obs[0]]
+        for t in range(1, T):
+            p *= A[path[t - 1], path[t]] * B[path[t], obs[t]]
+        joint[path] = p
+    total = sum(joint.values())
+    xi_bf = np.zeros((K, K))
+    for path, p in joint.items():
+        for t in range(T - 1):
+            xi_bf[path[t], path[t + 1]] += p / total
+    _, xi, _ = forward_backward(pi, A, B, obs, pairwise=True)
+    np.testing.assert_allclose(xi, xi_bf, atol=1e-12)
+    assert xi.sum() == pytest.approx(T - 1)
+
+
+def test_long_sequences_do_not_underflow():
+    pi, A, B = random_hmm(5, 30, 7)
+    B = B**4
+    B /= B.sum(axis=1, keepdims=True)  # peaked emissions: tiny probabilities for most symbols
+    states, obs = sample(pi, A, B, 5000, np.random.default_rng(0))
+    alpha, ll = forward(pi, A, B, obs)
+    assert np.isfinite(ll) and ll < -5000 and np.allclose(alpha.sum(axis=1), 1.0)
+    gamma, _ = forward_backward(pi, A, B, obs)
+    assert np.all(np.isfinite(gamma))
+    path, lp = viterbi(pi, A, B, obs)
+    assert lp <= ll  # one path's probability is at most the total
+    beta = backward(A, B, obs)
+    assert np.all(np.isfinite(beta)) and np.all(beta.max(axis=1) > 0)
+
+
+def test_impossible_observation_gives_minus_inf():
+    pi = np.array([1.0, 0.0])
+    A = np.array([[1.0, 0.0], [0.0, 1.0]])
+    B = np.array([[1.0, 0.0], [0.0, 1.0]])
+    alpha, ll = forward(pi, A, B, [0, 0, 1, 0])
+    assert ll == -math.inf and np.all(np.isnan(alpha[2:]))
+    path, lp = viterbi(pi, A, B, [0, 0, 1])
+    assert lp == -math.inf
+    with pytest.raises(ValueError, match="impossible"):
+        forward_backward(pi, A, B, [0, 1])
+
+
+def test_baum_welch_never_decreases_and_recovers_parameters():
+    pi = np.array([0.6, 0.4])
+    A = np.array([[0.9, 0.1], [0.2, 0.8]])
+    B = np.array([[0.7, 0.2, 0.1], [0.1, 0.3, 0.6]])
+    rng = np.random.default_rng(1)
+    seqs = [sample(pi, A, B, 2000, rng)[1] for _ in range(5)]
+    fit = baum_welch(seqs, 2, 3, n_iter=300, tol=1e-7, seed=3)
+    hist = np.array(fit.loglik)
+    assert np.all(np.diff(hist) >= -1e-8 * np.abs(hist[1:]))
+    assert fit.converged
+    order = np.argsort(fit.B[:, 0])[::-1]  # relabel: the state that emits symbol 0 most is state 0
+    np.testing.assert_allclose(fit.A[np.ix_(order, order)], A, atol=0.05)
+    np.testing.assert_allclose(fit.B[order], B, atol=0.05)
+
+
+def test_sample_frequencies():
+    pi, A, B = random_hmm(3, 4, 9)
+    states, obs = sample(pi, A, B, 40000, np.random.default_rng(2))
+    counts = np.zeros((3, 3))
+    np.add.at(counts, (states[:-1], states[1:]), 1)
+    est = counts / counts.sum(axis=1, keepdims=True)
+    assert np.abs(est - A).max() < 0.03
+    emit = np.zeros((3, 4))
+    np.add.at(emit, (states, obs), 1)
+    assert np.abs(emit / emit.sum(axis=1, keepdims=True) - B).max() < 0.03
+
+
+@pytest.mark.parametrize("args,match", [
+    ((np.array([0.5, 0.6]), np.eye(2), np.eye(2), [0]), r"pi: row 0 sums to 1.1"),
+    ((np.array([0.5, 0.5]), np.array([[0.5, 0.5], [0.2, 0.7]]), np.eye(2), [0]), r"A: row 1 sums to 0.9"),
+    ((np.array([0.5, 0.5]), np.eye(3), np.eye(2), [0]), r"A must be \(K, K\) = \(2, 2\)"),
+    ((np.array([0.5, 0.5]), np.eye(2), np.eye(3), [0]), r"B must be \(K, M\) with K = 2"),
+    ((np.array([0.5, 0.5]), np.eye(2), np.eye(2), [0, 2]), r"obs\[1\] = 2 is not a symbol in 0..1"),
+    ((np.array([0.5, 0.5]), np.eye(2), np.eye(2), [0.5]), "integer symbols"),
+    ((np.array([1.5, -0.5]), np.eye(2), np.eye(2), [0]), "probabilities >= 0"),
+])
+def test_bad_inputs_are_named(args, match):
+    with pytest.raises(ValueError, match=match):
+        check_hmm(*args)
+    with pytest.raises(ValueError, match=match):
+        forward(*args)
