@@ -26,6 +26,10 @@ _LOG_2PI = math.log(2 * math.pi)
 def innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
     """``(log N(y; 0, S), yᵀ S⁻¹ y)`` for innovation ``y`` and covariance ``S``."""
     y = np.ravel(y)
+    if y.size == 1:  # the cart's sensors: scalar arithmetic, no linear algebra
+        v, s = float(y[0]), float(np.ravel(S)[0])
+        nis = v * v / s
+        return -0.5 * (nis + math.log(s) + _LOG_2PI), nis
     S = np.atleast_2d(S)
     sol = np.linalg.solve(S, y)
     nis = float(y @ sol)
