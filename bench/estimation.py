@@ -23,8 +23,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-# This file shares its name with the package it measures: keep bench/ off the import path.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import _isolate  # noqa: E402, F401  (this file shares its name with the package it measures)
 
 import numpy as np  # noqa: E402
 

@@ -17,8 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-# This file shares its name with the package it measures: keep bench/ off the import path.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+import _isolate  # noqa: E402, F401  (this file shares its name with the package it measures)
 
 import gymnasium as gym
 import numpy as np

@@ -79,7 +79,7 @@ def check_hmm(pi, A, B, obs=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
 
 
 def _emissions(B: np.ndarray, obs: np.ndarray) -> np.ndarray:
-    return np.ascontiguousarray(B[:, obs].T)  # (T, K): P(obs_t | state)
+    return np.ascontiguousarray(B.T)[obs]  # (T, K): P(obs_t | state), one row gather
 
 
 def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
@@ -127,7 +127,8 @@ def forward(pi, A, B, obs) -> tuple[np.ndarray, float]:
     pi, A, B, obs = check_hmm(pi, A, B, obs)
     u, loglik = _forward_rows(pi, A, _emissions(B, obs))
     with np.errstate(invalid="ignore"):
-        return u / u.sum(axis=1, keepdims=True), loglik
+        u /= u.sum(axis=1, keepdims=True)  # in place: the rows become the filtered distributions
+    return u, loglik
 
 
 def _backward_rows(A, Bo) -> np.ndarray:
@@ -176,7 +177,8 @@ def forward_backward(pi, A, B, obs, *, pairwise: bool = False):
     u, loglik = _forward_rows(pi, A, Bo)
     if loglik == -math.inf:
         raise ValueError("obs is impossible under the model (P(obs) = 0): no posterior exists")
-    alpha = u / u.sum(axis=1, keepdims=True)
+    alpha = u
+    alpha /= u.sum(axis=1, keepdims=True)
     beta = _backward_rows(A, Bo)
     gamma = alpha * beta
     gamma /= gamma.sum(axis=1, keepdims=True)

@@ -642,7 +642,7 @@ def summarise(rec: Recording) -> str:
     lines.append(f"  steps: {rec.steps}   episodes: {rec.n_episodes}")
     finals = []
     for entity in sorted(rec.columns) + sorted(rec.episodes):
-        if entity.startswith(("/metrics", "/episodes", "/estimation/summary", "/learning/eval")):
+        if entity.startswith(("/metrics", "/episodes", "/estimation/summary", "/learning/eval", "/localize/accuracy")):
             _, vals = rec.series(entity)
             if len(vals):
                 finals.append(f"{entity} = {', '.join(_fmt(v) for v in vals[-1][:4])}")

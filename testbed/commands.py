@@ -244,7 +244,28 @@ def _run_view(args) -> int:
     return 0
 
 
+# -- localize ----------------------------------------------------------------------------------
+def _setup_localize(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--layout", default="labyrinth", help="maze layout (shipped name, file or random:RxC:SEED)")
+    p.add_argument("--slip", type=float, default=0.2, help="probability of veering left or right, in [0, 1]")
+    p.add_argument("--flip", type=float, default=0.1, help="probability that a wall bit is misread, in [0, 0.5)")
+    p.add_argument("--steps", type=int, default=80, help="moves of the random walk")
+
+
+def _run_localize(args) -> int:
+    from .experiments import run_localization
+    result, rrd = run_localization(args.layout, slip=args.slip, flip=args.flip, steps=args.steps, seed=args.seed,
+                                   out=args.out, stem=f"localize-{stamp()}")
+    print(f"HMM grid localisation on {result.layout.name}: {args.steps} moves, slip {args.slip}, "
+          f"bit flips {args.flip}, log P(obs) = {result.loglik:.1f}\n")
+    print(result.table())
+    print(f"\nrecording {rrd}")
+    print(open_hint([rrd]))
+    return 0
+
+
 COMMANDS = {
+    "localize": (_setup_localize, _run_localize, "HMM localisation of the maze robot: filter, smooth, Viterbi"),
     "replay": (_setup_replay, _run_replay, "summarise a recording from the terminal (and --verify it)"),
     "view": (_setup_view, _run_view, "open a recording in the rerun viewer, or print how to"),
     "estimate": (_setup_estimate, _run_estimate, "compare the particle filter with filterpy's Kalman filters on the cart"),

@@ -12,6 +12,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 
 import rerun as rr
@@ -190,6 +191,30 @@ def run_estimation(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool 
         log_comparison(recorder, result)
     table = result.write(rrd.with_suffix("." + table_format))
     return result, rrd, table
+
+
+def run_localization(layout: str, *, slip: float, flip: float, steps: int, seed: int, out: Path, stem: str):
+    """HMM localisation on a recorded random walk; the belief maps go to the same recording."""
+    from estimation.localize import belief_image, localize
+    rrd = unique_path(out, stem, ".rrd")
+    config = {"layout": layout, "slip": slip, "flip": flip, "steps": steps, "seed": seed}
+    with Recorder(rrd, metadata={"kind": "localize", "seed": seed, "config": config}) as recorder:
+        env = make_world("testbed/Maze-v0", {"layout": layout, "slip": slip}, "none", recorder=recorder)
+        result = localize(layout, slip=slip, flip=flip, steps=steps, seed=seed, env=env)
+        lay = result.layout
+        for k in range(len(result.cells)):
+            recorder.log("localize/belief/filtered", rr.Image(belief_image(lay, result.alpha[k], result.cells[k])),
+                         step=k)
+            recorder.log("localize/belief/smoothed", rr.Image(belief_image(lay, result.gamma[k], result.cells[k])),
+                         step=k)
+            recorder.scalars("localize/cell", np.array([result.cells[k], result.alpha[k].argmax(),
+                                                        result.gamma[k].argmax(), result.path[k]], dtype=float),
+                             step=k)
+        for name, acc in result.accuracy().items():
+            recorder.log(f"localize/accuracy/{name.split()[0]}", rr.Scalars(acc), step=len(result.cells) - 1)
+        recorder.static("meta/table", rr.TextDocument(result.table(), media_type=rr.MediaType.MARKDOWN))
+        env.close()
+    return result, rrd
 
 
 def config_dict(cfg) -> dict:

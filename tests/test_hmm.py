@@ -142,3 +142,41 @@ def test_bad_inputs_are_named(args, match):
         check_hmm(*args)
     with pytest.raises(ValueError, match=match):
         forward(*args)
+
+
+# -- localisation of the maze robot ----------------------------------------------------------
+def test_rangefinder_symbols_match_the_layout():
+    import gymnasium as gym
+
+    from estimation.localize import read_symbol, wall_symbol
+    from sim.layouts import load_layout
+    lay = load_layout("labyrinth")
+    env = gym.make("testbed/Maze-v0", layout="labyrinth").unwrapped
+    rng = np.random.default_rng(0)
+    obs, info = env.reset(seed=0)
+    hits = 0
+    for _ in range(60):
+        obs, _, _, _, info = env.step(int(rng.integers(1, 5)))
+        hits += read_symbol(obs) == wall_symbol(lay, info["cell"])
+    assert hits >= 58  # MuJoCo's rays see the walls the layout says are there
+
+
+def test_localisation_filtering_smoothing_viterbi():
+    from estimation.localize import localize
+    full, late = [], []
+    for seed in range(4):
+        r = localize("labyrinth", slip=0.2, flip=0.1, steps=60, seed=seed)
+        full.append(r.accuracy())
+        late.append(r.accuracy(skip=10))
+        assert np.allclose(r.alpha.sum(axis=1), 1) and np.allclose(r.gamma.sum(axis=1), 1)
+    mean = {k: np.mean([a[k] for a in late]) for k in late[0]}
+    assert mean["forward (filtering)"] > 0.6  # after a short walk the filter is right on most steps
+    assert np.mean([a["forward-backward (smoothing)"] for a in full]) >= np.mean([a["forward (filtering)"] for a in full])
+    assert mean["viterbi (most likely path)"] > 0.6
+
+
+def test_localisation_bad_flip():
+    from estimation.localize import sensor_matrix
+    from sim.layouts import load_layout
+    with pytest.raises(ValueError, match=r"flip must be in \[0, 0.5\)"):
+        sensor_matrix(load_layout("grid3x3"), 0.7)

@@ -240,7 +240,19 @@ def test_cli_demo_end_to_end(tmp_path):
     assert "rerun" in out.stdout
 
 
-@pytest.mark.parametrize("cmd", ["demo", "learn", "estimate", "replay", "view", "worlds"])
+def test_cli_localize_records_beliefs(tmp_path):
+    out = _cli("localize", "--steps", "30", "--quiet", "--out", tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "| forward (filtering) |" in out.stdout and "| viterbi (most likely path) |" in out.stdout
+    rrd = next(tmp_path.glob("localize-*.rrd"))
+    rec = read_recording(rrd)
+    assert "/localize/belief/filtered" in rec.entities and rec.series("/localize/cell")[1].shape == (31, 4)
+    assert verify_recording(rec)[0]
+    bad = _cli("localize", "--flip", "0.9", "--quiet", "--out", tmp_path)
+    assert bad.returncode == 1 and "flip must be in [0, 0.5)" in bad.stderr
+
+
+@pytest.mark.parametrize("cmd", ["demo", "learn", "estimate", "replay", "view", "worlds", "localize"])
 def test_every_subcommand_has_help(cmd):
     out = _cli(cmd, "--help")
     assert out.returncode == 0 and "--seed" in out.stdout and "--out" in out.stdout
