@@ -100,6 +100,9 @@ class MazeEnv(gym.Env):
         self.spec_mj = build_maze(self.layout, n_rangefinders=n_rangefinders)
         self.model = self.spec_mj.compile()
         self.data = mujoco.MjData(self.model)
+        # Views into MjData stay valid for its lifetime; making them once saves a view per access.
+        self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
+        self._sensordata = self.data.sensordata
         self.dt = self.model.opt.timestep * self.frame_skip
         # Move phase then settle phase: the first-order velocity loop (time constant m/kv) integrates
         # to the commanded displacement once it has settled, so v = distance / move time.
@@ -116,8 +119,8 @@ class MazeEnv(gym.Env):
         self.action_space = spaces.Discrete(5)
         self._low, self._high = low, high
         self._vmax = ROBOT["vmax"]
+        self._rows, self._cell_size, self._goals = lay.rows, lay.cell_size, lay.goals
         self._n_obs = low.shape[0]
-        self._zero_ctrl = np.zeros(self.model.nu)
         self._cell = lay.start
         self._heading = 0.0
         self._renderer = OffscreenRenderer(self.model, width, height, camera="top") if render_mode else None
@@ -136,7 +139,13 @@ class MazeEnv(gym.Env):
         return self._obs(), {"cell": start}
 
     def step(self, action):
-        a = action if type(action) is int and 0 <= action < 5 else check_action(action, 5)
+        # The common cases (a Python or numpy integer in range) skip the full check.
+        if type(action) is int or isinstance(action, np.integer):
+            a = int(action)
+            if not 0 <= a < 5:
+                check_action(action, 5)
+        else:
+            a = check_action(action, 5)
         if a and self.slip:
             u = self.np_random.random()
             if u < 0.5 * self.slip:
@@ -144,28 +153,35 @@ class MazeEnv(gym.Env):
             elif u < self.slip:
                 a = right_of(a)
         m, d = self.model, self.data
-        lay, cell = self.layout, self._cell
+        row, col = cell = self._cell
         dr, dc = MOVES[a]
-        tx, ty = lay.cell_to_world((cell[0] + dr, cell[1] + dc))  # a wall cell's centre too: contact stops it
+        s = self._cell_size
+        tx, ty = (col + dc + 0.5) * s, (self._rows - row - dr - 0.5) * s  # a wall's centre too: contact stops it
         if a:
             self._heading = HEADINGS[a]
-        x, y, yaw = d.qpos.tolist()
+        x, y, yaw = self._qpos.tolist()
         t = self._t_move
-        d.ctrl = ((tx - x) / t, (ty - y) / t, _wrap(self._heading - yaw) / t)
+        t_before = d.time
+        ctrl = self._ctrl
+        ctrl[0] = (tx - x) / t
+        ctrl[1] = (ty - y) / t
+        ctrl[2] = _wrap(self._heading - yaw) / t
         mujoco.mj_step(m, d, nstep=self._n_move)
-        d.ctrl = self._zero_ctrl
+        ctrl.fill(0.0)
         if self._n_settle:
             mujoco.mj_step(m, d, nstep=self._n_settle)
 
-        if went_unstable(d):  # MuJoCo has reset the diverged state: end the episode instead
-            self._cell = lay.world_to_cell(*d.qpos[:2])
+        # MuJoCo resets a diverging state (time back to 0) and only warns. The time tells, except when the
+        # step began at time 0 and failed at once: then ask the warning counters.
+        if d.time < t_before + 0.5 * self.dt or (t_before == 0.0 and went_unstable(d)):
+            self._cell = self.layout.world_to_cell(*d.qpos[:2])
             return self._obs(), 0.0, False, True, {"cell": self._cell, "move": a, "unstable": True}
 
         obs, x, y = self._obs_xy()
-        new = lay.world_to_cell(x, y)
+        new = (self._rows - 1 - int(y // s), int(x // s))
         self._cell = new
         rewards = self.rewards
-        terminated = new in lay.goals
+        terminated = new in self._goals
         if terminated:
             reward = rewards["goal"]
         elif not a:
@@ -191,15 +207,16 @@ class MazeEnv(gym.Env):
         return self._obs_xy()[0]
 
     def _obs_xy(self) -> tuple[np.ndarray, float, float]:
-        d, vmax = self.data, self._vmax
-        x, y, yaw = d.qpos.tolist()
-        vx, vy, _ = d.qvel.tolist()
+        vmax = self._vmax
+        x, y, yaw = self._qpos.tolist()
+        vx, vy, _ = self._qvel.tolist()
         # Bounds hold by construction: the outer wall keeps x, y inside and gives every ray a hit
         # (so no -1 "no hit" readings) nearer than range_max; only the velocities need clamping.
+        if not (-vmax <= vx <= vmax and -vmax <= vy <= vmax):
+            vx, vy = min(max(vx, -vmax), vmax), min(max(vy, -vmax), vmax)
         obs = np.empty(self._n_obs)
-        obs[5:] = d.sensordata
-        obs[0], obs[1], obs[4] = x, y, _wrap(yaw)
-        obs[2], obs[3] = min(max(vx, -vmax), vmax), min(max(vy, -vmax), vmax)
+        obs[5:] = self._sensordata
+        obs[0], obs[1], obs[2], obs[3], obs[4] = x, y, vx, vy, _wrap(yaw)
         return obs, x, y
 
     def _parse_start(self, start) -> tuple[int, int]:
