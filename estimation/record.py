@@ -4,7 +4,8 @@ For each scenario and each of the first ``max_runs`` seeds it logs, on the ``ste
 and ``sim_time`` timelines:
 
 - ``/estimation/<scenario>/seed<k>/truth`` — position and velocity from MuJoCo;
-- ``…/measurement`` — the sensor readings;
+- ``…/measurement`` and ``…/control`` — the sensor readings and the known force (enough to
+  re-identify the cart from the file: ``testbed identify --from FILE``);
 - ``…/<filter>/position`` and ``…/velocity`` — ``[x − 2σ, x, x + 2σ]``: the estimate and its band;
 - ``/particles/<scenario>/seed<k>`` — the particle cloud in the (position, velocity) plane,
   coloured by weight, every ``cloud_every`` steps;
@@ -40,6 +41,7 @@ def log_comparison(recorder: Recorder, result: CompareResult, *, max_runs: int =
                 t = float(run.times[k])
                 recorder.scalars(f"{base}/truth", run.truth[k].copy(), step=k, sim_time=t)
                 recorder.scalars(f"{base}/measurement", run.measurements[k].copy(), step=k, sim_time=t)
+                recorder.scalars(f"{base}/control", float(run.controls[k]), step=k, sim_time=t)
             if first:
                 from .cart import CartProblem
                 model = CartProblem(scenario).model

@@ -92,7 +92,7 @@ def identify(problem: CartProblem, run: CartRun, *, n_samples: int = 2000, burn_
         return prior + kalman_loglik(problem, run, b, s, kf)
 
     x0 = mu.copy()
-    chain = metropolis_hastings(log_post, x0, n_samples, proposal_scale=np.array([0.3, 0.1]), adapt=True,
+    chain = metropolis_hastings(log_post, x0, n_samples, proposal_scale=np.array([0.2, 0.1]), adapt=True,
                                 burn_in=burn_in, seed=seed)
     b, s = np.exp(chain.samples).T
     return Posterior(b, s, problem.true_model.damping, problem.sensor.sigma, chain)

@@ -418,12 +418,11 @@ class RecordRun(gym.Wrapper):
             layout["physics/qvel"] = ("scalars", self.model.nv, 0)
             for entity in self._entities:
                 layout[entity] = ("pose", 7, 1)  # taken after step k: the pose at the start of step k + 1
-        self._table = recorder.table(layout)
-        c = self._table.columns
-        self._cols = (c("actions"), c("metrics/reward").start, c("metrics/return").start, c("sensors/observation"),
-                      c("physics/qpos") if self.model is not None else None,
-                      c("physics/qvel") if self.model is not None else None,
-                      [c(e) for e in self._entities])
+        self._table = recorder.table(layout)  # columns in the order step() appends them
+        self._scalar_action = isinstance(env.action_space, gym.spaces.Discrete)
+        self._scalar_obs = isinstance(env.observation_space, gym.spaces.Discrete)
+        if self.data is not None:
+            self._qpos, self._qvel = self.data.qpos, self.data.qvel
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         self._end_episode()
@@ -443,21 +442,24 @@ class RecordRun(gym.Wrapper):
         obs, reward, terminated, truncated, info = self.env.step(action)
         d = self.data
         self._return += float(reward)
-        row = self._table.row(self.step_index, d.time if d is not None else float(self.step_index))
-        act, rew, ret, ob, qp, qv, poses = self._cols
-        row[act] = action
-        row[rew] = reward
-        row[ret] = self._return
-        row[ob] = obs
+        # One row, built as a list and written in one assignment: cheaper than a slice per entity.
+        vals = [float(action)] if self._scalar_action else np.ravel(action).tolist()
+        vals.append(reward)
+        vals.append(self._return)
+        if self._scalar_obs:
+            vals.append(float(obs))
+        else:
+            vals += np.ravel(obs).tolist()
         if d is not None:
-            row[qp] = d.qpos
-            row[qv] = d.qvel
+            vals += self._qpos.tolist()
+            vals += self._qvel.tolist()
             xpos, xquat = d.xpos, d.xquat
-            for b, cols in zip(self._moving, poses):
-                row[cols.start:cols.start + 3] = xpos[b]
-                row[cols.start + 3:cols.stop] = xquat[b]
-            if self._moving:
+            for b in self._moving:
+                vals += xpos[b].tolist()
+                vals += xquat[b].tolist()
+            if self._moving:  # the first moving body's path: the robot's trajectory
                 self._trail.append(xpos[self._moving[0]].tolist())
+        self._table.row(self.step_index, d.time if d is not None else float(self.step_index))[:] = vals
         self.step_index += 1
         self.recorder.tick(self._table)
         return obs, reward, terminated, truncated, info
@@ -588,7 +590,7 @@ def read_recording(path: str | Path) -> Recording:
                 at = batch.column("step").to_numpy(zero_copy_only=False).astype(np.int64)
                 events.setdefault(entity, []).extend(zip(at.tolist(), docs))
         if "Scalars:scalars" in names and not ch.is_static:
-            tl = "step" if "step" in ch.timeline_names else ("episode" if "episode" in ch.timeline_names else None)
+            tl = next((t for t in ("step", "episode", "sample") if t in ch.timeline_names), None)
             if tl is None:
                 continue
             idx = batch.column(tl).to_numpy(zero_copy_only=False).astype(np.int64)
@@ -642,7 +644,8 @@ def summarise(rec: Recording) -> str:
     lines.append(f"  steps: {rec.steps}   episodes: {rec.n_episodes}")
     finals = []
     for entity in sorted(rec.columns) + sorted(rec.episodes):
-        if entity.startswith(("/metrics", "/episodes", "/estimation/summary", "/learning/eval", "/localize/accuracy")):
+        if entity.startswith(("/metrics", "/episodes", "/estimation/summary", "/learning/eval", "/localize/accuracy")) \
+                and not entity.endswith("/identify/truth"):
             _, vals = rec.series(entity)
             if len(vals):
                 finals.append(f"{entity} = {', '.join(_fmt(v) for v in vals[-1][:4])}")

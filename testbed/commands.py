@@ -264,7 +264,34 @@ def _run_localize(args) -> int:
     return 0
 
 
+# -- identify ----------------------------------------------------------------------------------
+def _setup_identify(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--from", dest="source", type=Path, default=None,
+                   help="an estimate recording to identify from (its gaussian-scenario run); default: a fresh run")
+    p.add_argument("--steps", type=int, default=150, help="steps of the fresh run")
+    p.add_argument("--samples", type=int, default=1500, help="Metropolis-Hastings samples kept")
+    p.add_argument("--burn-in", type=int, default=500, help="samples discarded while the scale adapts")
+
+
+def _run_identify(args) -> int:
+    from .experiments import run_identification
+    if args.source is not None:
+        _read(args.source)  # a bad file: one line, exit 2
+    post, comparison, rrd = run_identification(steps=args.steps, samples=args.samples, burn_in=args.burn_in,
+                                               seed=args.seed, out=args.out, stem=f"identify-{stamp()}",
+                                               source=args.source)
+    print("Bayesian identification of the cart (models/cart.xml) from noisy positions\n")
+    print(post.table())
+    print("\n| Kalman filter | damping | sigma | position RMSE on 5 fresh runs |\n|---|---:|---:|---:|")
+    for label, r in comparison.items():
+        print(f"| {label} | {r['damping']:.4g} | {r['sigma']:.4g} | {r['pos_rmse']:.4f} |")
+    print(f"\nrecording {rrd}")
+    return 0
+
+
 COMMANDS = {
+    "identify": (_setup_identify, _run_identify, "MCMC posterior of the cart's damping and sensor noise, and a KF "
+                                                 "tuned from it"),
     "localize": (_setup_localize, _run_localize, "HMM localisation of the maze robot: filter, smooth, Viterbi"),
     "replay": (_setup_replay, _run_replay, "summarise a recording from the terminal (and --verify it)"),
     "view": (_setup_view, _run_view, "open a recording in the rerun viewer, or print how to"),

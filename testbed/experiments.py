@@ -217,6 +217,66 @@ def run_localization(layout: str, *, slip: float, flip: float, steps: int, seed:
     return result, rrd
 
 
+def cart_run_from_recording(path: Path, seed: int | None = None):
+    """The Gaussian-scenario run of an estimate recording (readings and controls) as a CartRun."""
+    from estimation.cart import CartProblem, CartRun
+    from sim.recording import read_recording
+    rec = read_recording(path)
+    prefix = "/estimation/gaussian/seed"
+    seeds = sorted({int(e[len(prefix):].split("/")[0]) for e in rec.entities if e.startswith(prefix)})
+    if not seeds:
+        raise ValueError(f"{path}: no gaussian-scenario run recorded (record one with testbed estimate)")
+    k = seeds[0] if seed is None else seed
+    if k not in seeds:
+        raise ValueError(f"{path}: seed {k} not recorded; the recording has seeds {seeds}")
+    base = f"{prefix}{k}"
+    try:
+        _, z = rec.series(f"{base}/measurement")
+        _, u = rec.series(f"{base}/control")
+        _, truth = rec.series(f"{base}/truth")
+    except KeyError as exc:
+        raise ValueError(f"{path}: the run lacks {exc.args[0]} (recorded by an older testbed?)") from None
+    problem = CartProblem("gaussian")
+    sc = problem.scenario
+    times = (np.arange(len(z)) + 1) * sc.frame_skip * problem.model.opt.timestep
+    run = CartRun(sc, k, truth, u[:, 0], z, times, np.zeros(2), np.diag(np.square(sc.x0_std)),
+                  np.random.SeedSequence(k))
+    return problem, run
+
+
+def run_identification(*, steps: int, samples: int, burn_in: int, seed: int, out: Path, stem: str,
+                       source: Path | None = None):
+    """MH posterior over the cart's damping and sensor σ, from a recording or a fresh recorded run."""
+    import dataclasses
+
+    from estimation.cart import SCENARIOS, CartProblem
+    from estimation.sysid import identify, tuned_vs_mistuned
+    rrd = unique_path(out, stem, ".rrd")
+    config = {"steps": steps, "samples": samples, "burn_in": burn_in, "seed": seed,
+              "source": str(source) if source else None}
+    with Recorder(rrd, kind="estimate", metadata={"kind": "identify", "seed": seed, "config": config}) as recorder:
+        if source is not None:
+            problem, run = cart_run_from_recording(source)
+        else:
+            problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], steps=steps))
+            run = problem.simulate([seed])[0]
+            for k in range(len(run.truth)):
+                t = float(run.times[k])
+                recorder.scalars("estimation/identify/truth", run.truth[k].copy(), step=k, sim_time=t)
+                recorder.scalars("estimation/identify/measurement", run.measurements[k].copy(), step=k, sim_time=t)
+                recorder.scalars("estimation/identify/control", float(run.controls[k]), step=k, sim_time=t)
+        post = identify(problem, run, n_samples=samples, burn_in=burn_in, seed=seed)
+        for i, (b, s) in enumerate(zip(post.damping, post.sigma)):
+            recorder.scalars("mcmc/damping", float(b), sample=i)
+            recorder.scalars("mcmc/sigma", float(s), sample=i)
+        comparison = tuned_vs_mistuned(problem, post, [seed + 1000 + i for i in range(5)])
+        summary = post.summary()
+        for name in ("damping", "sigma"):
+            recorder.log(f"estimation/summary/identify/{name}_mean", rr.Scalars(summary[name]["mean"]), step=0)
+        recorder.static("meta/table", rr.TextDocument(post.table(), media_type=rr.MediaType.MARKDOWN))
+    return post, comparison, rrd
+
+
 def config_dict(cfg) -> dict:
     d = asdict(cfg)
     return json.loads(json.dumps(d, default=str))

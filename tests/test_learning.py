@@ -314,3 +314,16 @@ def test_load_rejects_corrupt_and_mismatched_files(tmp_path):
     with pytest.raises(ValueError, match=r"table 'q' has shape \(3, 3\), metadata says \(16, 4\)"):
         load_agent(tmp_path / "shape.npz")
     assert json.loads(str(arrays["meta"]))["algorithm"] == "q-learning"
+
+
+def test_taxi_with_action_mask():
+    env = gym.make("Taxi-v4")
+    agent = QLearning(500, 6, alpha=0.5, gamma=0.95, policy=EpsilonGreedy(Linear(1.0, 0.05, 1500)), seed=0)
+    res = train(env, agent, 2500, seed=0)
+    ev = evaluate(env, agent, 100, seed=1)
+    assert ev.success_rate >= 0.95 and ev.mean_return > 0
+    # the agent never took an action Taxi's mask forbids: those entries keep q_init in every state
+    masks = np.array([env.unwrapped.action_mask(s) for s in range(500)])
+    assert np.all(agent.q[masks == 0] == 0.0) and (masks == 0).sum() > 500
+    assert np.count_nonzero(agent.q[masks == 1]) > 1000
+    assert res.returns[-200:].mean() > res.returns[:200].mean()

@@ -252,7 +252,21 @@ def test_cli_localize_records_beliefs(tmp_path):
     assert bad.returncode == 1 and "flip must be in [0, 0.5)" in bad.stderr
 
 
-@pytest.mark.parametrize("cmd", ["demo", "learn", "estimate", "replay", "view", "worlds", "localize"])
+def test_cli_identify_from_a_recording(tmp_path):
+    est = _cli("estimate", "--scenarios", "gaussian", "--filters", "kf", "--seeds", "1", "--steps", "100",
+               "--quiet", "--out", tmp_path)
+    assert est.returncode == 0, est.stderr
+    src = next(tmp_path.glob("estimate-*.rrd"))
+    out = _cli("identify", "--from", src, "--samples", "300", "--burn-in", "200", "--quiet", "--out", tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "| damping (N s/m) | 1 |" in out.stdout and "| posterior |" in out.stdout and "| mistuned |" in out.stdout
+    rec = read_recording(next(tmp_path.glob("identify-*.rrd")))
+    assert rec.series("/mcmc/damping")[1].shape == (300, 1)
+    bad = _cli("identify", "--from", tmp_path / "nope.rrd", "--quiet", "--out", tmp_path)
+    assert bad.returncode == 2 and "no such recording" in bad.stderr
+
+
+@pytest.mark.parametrize("cmd", ["demo", "learn", "estimate", "replay", "view", "worlds", "localize", "identify"])
 def test_every_subcommand_has_help(cmd):
     out = _cli(cmd, "--help")
     assert out.returncode == 0 and "--seed" in out.stdout and "--out" in out.stdout
