@@ -19,9 +19,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):  # o
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 import _isolate  # noqa: E402, F401  (this file shares its name with the package it measures)
 
@@ -145,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
     for n, (a, b, own_a, own_b) in ratios.items():
         print(f"N={n:,}: whole filter / reference = {a:.2f} (ESS < N/2), {b:.2f} (every step); "
               f"filter's own work {own_a:.1f} / {own_b:.1f} ns per particle per step")
-    print(f"targets at N=100,000: own work <= 15 ns, whole filter / reference <= 1.0")
+    print("targets at N=100,000: own work <= 15 ns, whole filter / reference <= 1.0")
     print(f"filterpy KalmanFilter: {kf_us(problem, run, args.repeats):.1f} µs per step (predict + update)")
     return 0
 

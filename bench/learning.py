@@ -13,9 +13,7 @@ Run: ``python bench/learning.py [--episodes 3000] [--repeats 5]``.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
 import _isolate  # noqa: E402, F401  (this file shares its name with the package it measures)
 

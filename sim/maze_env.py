@@ -38,7 +38,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from .layouts import HEADINGS, MOVES, STAY, Layout, left_of, load_layout, right_of
+from .layouts import HEADINGS, MOVES, Layout, left_of, load_layout, right_of
 from .render import OffscreenRenderer
 from .worlds import ROBOT, build_maze, went_unstable
 

@@ -66,7 +66,7 @@ def load_model(path: str | Path) -> mujoco.MjModel:
 
 def _wall_runs(layout: Layout) -> list[tuple[int, int, int]]:
     """Horizontal runs of wall cells, ``(row, first col, last col)``, including the outer wall."""
-    rows, cols = layout.rows, layout.cols
+    cols = layout.cols
     padded = [WALL * (cols + 2)] + [WALL + row + WALL for row in layout.grid] + [WALL * (cols + 2)]
     runs = []
     for r, row in enumerate(padded):

@@ -11,7 +11,6 @@ import tomllib
 from pathlib import Path
 
 import gymnasium as gym
-import numpy as np
 
 import sim
 from sim.layouts import shipped_layouts

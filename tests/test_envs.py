@@ -5,7 +5,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import SyncVectorEnv
 
-from sim.layouts import EAST, MOVES, NORTH, SOUTH, STAY, WEST, load_layout
+from sim.layouts import EAST, NORTH, SOUTH, STAY, WEST
 from sim.worlds import load_model, model_path
 
 ENVS = [("testbed/Maze-v0", {"layout": "grid3x3"}), ("testbed/Maze-v0", {"layout": "old_town", "slip": 0.2}),

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from sim.discretize import MazeCells
 from sim.recording import Recorder, RecordingError, RecordRun, read_recording, summarise, verify_recording
 
 
