@@ -310,7 +310,7 @@ def geom_archetype(model: mujoco.MjModel, g: int, pos, quat_wxyz):
     cylinder, plane); None for types not drawn (meshes, height fields)."""
     T = mujoco.mjtGeom
     size, color, q = model.geom_size[g], _rgba(model, g), _xyzw(quat_wxyz)
-    kind = model.geom_type[g]
+    kind = T(int(model.geom_type[g]))  # an enum: numpy ints do not compare equal to mujoco's enums
     if kind == T.mjGEOM_BOX:
         return rr.Boxes3D(centers=[pos], half_sizes=[size], quaternions=[q], colors=[color],
                           fill_mode=rr.components.FillMode.Solid)

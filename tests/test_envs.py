@@ -258,3 +258,16 @@ def test_render_rgb_array(needs_gl):
         frame = env.render()
         assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1
         env.close()
+
+
+def test_async_vector_env():
+    from gymnasium.vector import AsyncVectorEnv
+    venv = AsyncVectorEnv([lambda: gym.make("testbed/Maze-v0", layout="grid3x3", slip=0.2) for _ in range(2)])
+    try:
+        obs, info = venv.reset(seed=[3, 4])
+        assert obs.shape == (2, 13)
+        for _ in range(5):
+            obs, rew, term, trunc, info = venv.step(np.array([2, 3]))
+        assert rew.shape == (2,) and "cell" in info
+    finally:
+        venv.close()

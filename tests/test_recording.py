@@ -269,3 +269,50 @@ def test_cli_identify_from_a_recording(tmp_path):
 def test_every_subcommand_has_help(cmd):
     out = _cli(cmd, "--help")
     assert out.returncode == 0 and "--seed" in out.stdout and "--out" in out.stdout
+
+
+def test_every_geom_type_becomes_an_archetype(tmp_path):
+    import mujoco
+
+    from sim.recording import log_world
+    xml = """<mujoco><worldbody>
+      <geom name="ground" type="plane" size="2 2 0.1"/>
+      <geom name="crate" type="box" size="0.1 0.2 0.3" pos="1 0 0.3"/>
+      <body name="arm" pos="0 0 1"><joint type="hinge" axis="0 1 0"/>
+        <geom name="ball" type="sphere" size="0.1"/>
+        <geom name="egg" type="ellipsoid" size="0.1 0.2 0.3" pos="0.5 0 0"/>
+        <geom name="rod" type="capsule" size="0.05 0.3" pos="0 0 -0.4"/>
+        <geom name="can" type="cylinder" size="0.1 0.2" pos="0 0.5 0"/>
+      </body></worldbody></mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    path = tmp_path / "geoms.rrd"
+    with Recorder(path) as rec:
+        moving = log_world(rec, model, mujoco.MjData(model))
+    assert [model.body(b).name for b in moving] == ["arm"]
+    kinds = {}
+    for ch in RrdReader(str(path)).stream():
+        names = ch.to_record_batch().schema.names
+        kinds[ch.entity_path] = {n.split(":")[0] for n in names if ":" in n}
+    assert "Mesh3D" in kinds["/world/static/ground"] and "Boxes3D" in kinds["/world/static/crate"]
+    assert "Ellipsoids3D" in kinds["/world/bodies/arm/ball"] and "Ellipsoids3D" in kinds["/world/bodies/arm/egg"]
+    assert "Capsules3D" in kinds["/world/bodies/arm/rod"] and "Cylinders3D" in kinds["/world/bodies/arm/can"]
+    # the capsule starts half its length below its MuJoCo centre (rerun's capsules run along +z)
+    cap = next(ch for ch in RrdReader(str(path)).stream() if ch.entity_path == "/world/bodies/arm/rod")
+    start = cap.to_record_batch().column("Capsules3D:translations").to_pylist()[0][0]
+    assert start == pytest.approx([0, 0, -0.7])
+
+
+def test_cli_learn_from_a_toml_config(tmp_path):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('env = "testbed/LostTraveller-v0"\nalgorithm = "expected-sarsa"\nepisodes = 80\ngamma = 0.8\n'
+                   'policy = "softmax"\ntau = 5.0\ntau_end = 0.5\n')
+    out = _cli("learn", "--config", cfg, "--quiet", "--out", tmp_path, "--gamma", "0.9")
+    assert out.returncode == 0, out.stderr
+    assert "| expected-sarsa | testbed/LostTraveller-v0 | 80 |" in out.stdout
+    rec = read_recording(next(tmp_path.glob("learn-*.rrd")))
+    assert rec.metadata["config"]["gamma"] == 0.9 and rec.metadata["config"]["policy"] == "softmax"  # CLI wins
+    assert "/episodes/tau" in rec.entities
+    bad = tmp_path / "bad.toml"
+    bad.write_text("alhpa = 0.1\n")
+    out = _cli("learn", "--config", bad, "--quiet", "--out", tmp_path)
+    assert out.returncode == 2 and "unknown option 'alhpa'" in out.stderr
