@@ -35,7 +35,18 @@ def box_bins(env: gym.Env, bins: int | list[int], low: list[float], high: list[f
 
     Changes only the observation: the chosen dimensions are selected, clipped into
     ``[low, high]`` (so out-of-range values land in the end bins), and flattened to one
-    index by gymnasium's ``DiscretizeObservation``.
+    index by gymnasium's ``DiscretizeObservation`` (row-major over ``dims``). Actions,
+    rewards, ``terminated``/``truncated`` and ``info`` pass through unchanged.
+
+    Example — the maze robot's position on a 3 × 3 grid of bins::
+
+        >>> import gymnasium as gym, sim
+        >>> env = box_bins(gym.make("testbed/Maze-v0", layout="grid3x3"), bins=3, low=[0, 0], high=[3, 3],
+        ...                dims=[0, 1])
+        >>> env.observation_space
+        Discrete(9)
+        >>> env.reset(seed=0)[0]            # x = 0.5, y = 2.5: bin (0, 2)
+        2
     """
     box = env.observation_space
     if not isinstance(box, spaces.Box):
@@ -85,7 +96,22 @@ class MazeCells(gym.ObservationWrapper):
 
 def cart_discretizer(env: gym.Env, force_levels: int = 5, error_bins: int = 9, velocity_bins: int = 9,
                      error_range: float = 1.0, velocity_range: float = 3.0) -> gym.Env:
-    """The cart with ``force_levels`` discrete forces and binned tracking error ``x − x_target`` and velocity."""
+    """The cart with ``force_levels`` discrete forces and binned tracking error and velocity.
+
+    Changes the action: ``Discrete(force_levels)``, each level the centre of one of
+    ``force_levels`` equal slices of the motor's range (gymnasium's ``DiscretizeAction``;
+    with an odd count the middle level is zero force). Changes the observation: the state
+    is the bin of ``(x − x_target, v)``, ``error_bins × velocity_bins`` uniform bins over
+    ``±error_range`` and ``±velocity_range``, clipped at the ends. Rewards and ``info``
+    (truth, noisy measurement) pass through.
+
+    Example::
+
+        >>> import gymnasium as gym, sim
+        >>> env = cart_discretizer(gym.make("testbed/Cart-v0"), force_levels=5)
+        >>> env.action_space, env.observation_space
+        (Discrete(5), Discrete(81))
+    """
     if force_levels < 2:
         raise ValueError(f"force_levels must be >= 2, got {force_levels}")
     err = TransformObservation(

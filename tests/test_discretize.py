@@ -68,3 +68,11 @@ def test_discretize_rebuilds_from_spec():
         assert again.observation_space == env.observation_space and again.action_space == env.action_space
     with pytest.raises(ValueError, match="unknown discretiser"):
         discretize(gym.make("testbed/Cart-v0"), {"type": "nope"})
+
+
+def test_docstring_examples_run():
+    import doctest
+
+    import sim.discretize
+    result = doctest.testmod(sim.discretize)
+    assert result.attempted >= 5 and result.failed == 0

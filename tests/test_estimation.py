@@ -249,3 +249,11 @@ def test_truth_comes_from_mujoco_rollout_bit_for_bit():
         d.ctrl[0], d.qfrc_applied[0] = run.controls[k], w[k]
         mujoco.mj_step(m, d, nstep=problem.scenario.frame_skip)
         assert (d.qpos[0], d.qvel[0]) == tuple(run.truth[k])
+
+
+def test_comparison_is_deterministic():
+    a = compare(["range"], ["ukf", "pf"], particles=[300], seeds=[5], steps=40)
+    b = compare(["range"], ["ukf", "pf"], particles=[300], seeds=[5], steps=40)
+    for ta, tb in zip(a.traces, b.traces):
+        assert ta.x.tobytes() == tb.x.tobytes() and ta.P.tobytes() == tb.P.tobytes()
+    assert a.runs["range"][0].measurements.tobytes() == b.runs["range"][0].measurements.tobytes()
