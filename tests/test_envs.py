@@ -115,13 +115,16 @@ def test_slip_goes_where_commanded_about_80_percent():
     assert straight + left + right == n
 
 
-def test_slip_moves_match_the_physics():
-    env = gym.make("testbed/Maze-v0", layout="grid3x3", slip=0.5).unwrapped
+@pytest.mark.parametrize("layout", ["grid3x3", "old_town", "random:5x5:2"])
+def test_slip_moves_match_the_physics(layout):
+    """Over a long random walk, MuJoCo's contacts realise exactly the grid model's moves."""
+    env = gym.make("testbed/Maze-v0", layout=layout, slip=0.5).unwrapped
     env.reset(seed=2)
     lay = env.layout
     cell = lay.start
-    for k in range(60):
-        _, _, term, _, info = env.step(k % 4 + 1)
+    rng = np.random.default_rng(3)
+    for _ in range(400):
+        _, _, term, _, info = env.step(int(rng.integers(5)))
         assert info["cell"] == lay.step(cell, info["move"])
         cell = info["cell"]
         if term:

@@ -49,6 +49,8 @@ def test_round_trip_reads_back_what_was_logged(tmp_path):
     assert 0 < rec.timelines["sim_time"][1] <= 120 * 0.4 + 1e-9  # MuJoCo time, restarting each episode
     assert "/world/static/wall0" in rec.entities and "/world/bodies/robot/chassis" in rec.entities
     assert "/world/trajectory" in rec.entities
+    blueprints = RrdReader(str(path)).blueprints()  # the default layout travels in the file
+    assert len(blueprints) == 1 and blueprints[0].application_id == "testbed"
 
 
 def test_static_geometry_and_poses_are_logged(tmp_path):
