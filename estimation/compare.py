@@ -20,6 +20,7 @@ Metrics, per run and then over seeds (mean and 95% CI):
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import math
 import time
@@ -31,7 +32,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from .baselines import BASELINES, innovation_stats
-from .cart import CartProblem, CartRun
+from .cart import CartProblem, CartRun, get_scenario
 from .particle_filter import ParticleFilter
 
 FILTERS = ("kf", "ekf", "ukf", "pf")
@@ -192,9 +193,6 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
             seeds: Iterable[int] = range(10), steps: int | None = None, keep_clouds: int = 0,
             progress: bool = False, **pf_kwargs) -> CompareResult:
     """Run every applicable (scenario, filter, N) on every seed; rows aggregate over seeds."""
-    import dataclasses
-
-    from .cart import get_scenario
     seeds = list(seeds)
     filters = list(filters)
     for f in filters:

@@ -26,6 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .agents import TabularAgent
+from .policies import greedy_action
 
 
 @dataclass
@@ -151,7 +152,6 @@ def evaluate(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | No
     returns = np.zeros(episodes)
     lengths = np.zeros(episodes)
     wins = 0
-    from .policies import greedy_action
     for ep in range(episodes):
         s, info = env.reset(seed=None if seed is None or ep else seed)
         g, t = 0.0, 0

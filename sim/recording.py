@@ -400,7 +400,7 @@ class RecordRun(gym.Wrapper):
         self.step_index = 0
         self.episode = -1
         self._return = 0.0
-        self._trail: list[np.ndarray] = []
+        self._trail: list[list[float]] = []
         self._moving: list[int] = []
         self._entities: list[str] = []
         recorder.static("meta/env", rr.TextDocument(json.dumps(
@@ -435,7 +435,7 @@ class RecordRun(gym.Wrapper):
             self.recorder.log("events/reset_options", rr.TextDocument(json.dumps(options, default=str)),
                               step=self.step_index)
         self._trail = []
-        self._record_pose()
+        self._record_reset_pose()
         return obs, info
 
     def step(self, action):
@@ -464,14 +464,13 @@ class RecordRun(gym.Wrapper):
         self.recorder.tick(self._table)
         return obs, reward, terminated, truncated, info
 
-    def _record_pose(self, k: int | None = None, t: float | None = None) -> None:
+    def _record_reset_pose(self) -> None:
+        """Poses after a reset: the state at the start of step ``step_index``."""
         if self.data is None:
             return
-        d = self.data
-        k = self.step_index if k is None else k
-        t = d.time if t is None else t
+        d, k = self.data, self.step_index
         for b, entity in zip(self._moving, self._entities):
-            self.recorder.transform(entity, d.xpos[b].copy(), _xyzw(d.xquat[b]), step=k, sim_time=t)
+            self.recorder.transform(entity, d.xpos[b].copy(), _xyzw(d.xquat[b]), step=k, sim_time=d.time)
         if self._moving:
             self._trail.append(d.xpos[self._moving[0]].tolist())
 
@@ -545,12 +544,12 @@ def read_recording(path: str | Path) -> Recording:
     path = Path(path)
     if not path.is_file():
         raise RecordingError(f"{path}: no such recording")
+    chunks = []
     try:
         with warnings.catch_warnings(record=True) as caught:  # rerun warns when the footer is missing
             warnings.simplefilter("always")
             reader = RrdReader(str(path))
         complete = not any("no footer" in str(w.message) for w in caught)
-        chunks = []
         for ch in reader.stream():
             chunks.append(ch)
     except (RuntimeError, ValueError, OSError) as exc:
@@ -558,7 +557,7 @@ def read_recording(path: str | Path) -> Recording:
         first = first.replace(f"Failed to read RRD file at {path}: ", "")
         if "exceeds file size" in first:
             first += " (the file ends inside a frame: truncated)"
-        where = f" after {len(chunks)} readable chunks" if "chunks" in locals() and chunks else ""
+        where = f" after {len(chunks)} readable chunks" if chunks else ""
         raise RecordingError(f"{path}: not a readable rerun recording{where}: {first}") from None
     if not chunks:
         raise RecordingError(f"{path}: the recording holds no data")

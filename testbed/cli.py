@@ -33,7 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = sub.add_parser(name, help=help_, description=help_)
         _common(p)
         setup(p)
-        p.set_defaults(run=run)
+        p.set_defaults(run=run, subparser=p)
     return parser
 
 
@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:
-        commands.apply_config(args, parser)
+        commands.apply_config(args)
         return int(args.run(args) or 0)
     except KeyboardInterrupt:
         print("testbed: interrupted (what was recorded so far is kept)", file=sys.stderr)

@@ -23,7 +23,7 @@ def stamp() -> str:
     return time.strftime("%Y%m%d-%H%M%S")
 
 
-def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> None:
+def apply_config(args: argparse.Namespace) -> None:
     """Fill options from ``--config FILE`` (TOML); options given on the command line win."""
     path = getattr(args, "config", None)
     if path is None:
@@ -34,13 +34,13 @@ def apply_config(args: argparse.Namespace, parser: argparse.ArgumentParser) -> N
         raise CliError(f"config file {path} not found", 2) from None
     except tomllib.TOMLDecodeError as exc:
         raise CliError(f"{path}: {exc}", 2) from None
-    sub = parser._subparsers._group_actions[0].choices[args.command]  # the subcommand's parser
-    defaults = {a.dest: a.default for a in sub._actions}
     for key, value in data.items():
         dest = key.replace("-", "_")
-        if dest not in defaults:
+        if not hasattr(args, dest) or dest in ("run", "subparser", "command", "config", "debug"):
+            if dest == "env_kwargs" and args.command == "learn":
+                continue  # a [env_kwargs] table, read by the learn command itself
             raise CliError(f"{path}: unknown option {key!r} for 'testbed {args.command}'", 2)
-        if getattr(args, dest) == defaults[dest]:
+        if getattr(args, dest) == args.subparser.get_default(dest):
             setattr(args, dest, value)
     args.config_data = data
 

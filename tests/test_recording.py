@@ -307,13 +307,14 @@ def test_every_geom_type_becomes_an_archetype(tmp_path):
 def test_cli_learn_from_a_toml_config(tmp_path):
     cfg = tmp_path / "run.toml"
     cfg.write_text('env = "testbed/LostTraveller-v0"\nalgorithm = "expected-sarsa"\nepisodes = 80\ngamma = 0.8\n'
-                   'policy = "softmax"\ntau = 5.0\ntau_end = 0.5\n')
+                   'policy = "softmax"\ntau = 5.0\ntau_end = 0.5\n[env_kwargs]\nreward_stay = -2.0\n')
     out = _cli("learn", "--config", cfg, "--quiet", "--out", tmp_path, "--gamma", "0.9")
     assert out.returncode == 0, out.stderr
     assert "| expected-sarsa | testbed/LostTraveller-v0 | 80 |" in out.stdout
     rec = read_recording(next(tmp_path.glob("learn-*.rrd")))
     assert rec.metadata["config"]["gamma"] == 0.9 and rec.metadata["config"]["policy"] == "softmax"  # CLI wins
     assert "/episodes/tau" in rec.entities
+    assert rec.env["env_kwargs"] == {"reward_stay": -2.0}
     bad = tmp_path / "bad.toml"
     bad.write_text("alhpa = 0.1\n")
     out = _cli("learn", "--config", bad, "--quiet", "--out", tmp_path)
