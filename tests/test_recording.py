@@ -310,7 +310,7 @@ def test_cli_learn_from_a_toml_config(tmp_path):
                    'policy = "softmax"\ntau = 5.0\ntau_end = 0.5\n[env_kwargs]\nreward_stay = -2.0\n')
     out = _cli("learn", "--config", cfg, "--quiet", "--out", tmp_path, "--gamma", "0.9")
     assert out.returncode == 0, out.stderr
-    assert "| expected-sarsa | testbed/LostTraveller-v0 | 80 |" in out.stdout
+    assert "| expected-sarsa | testbed/LostTraveller-v0 reward_stay=-2.0 | 80 |" in out.stdout
     rec = read_recording(next(tmp_path.glob("learn-*.rrd")))
     assert rec.metadata["config"]["gamma"] == 0.9 and rec.metadata["config"]["policy"] == "softmax"  # CLI wins
     assert "/episodes/tau" in rec.entities
