@@ -42,7 +42,7 @@ class ParticleBaseline:
     """The particle filter on the cart, behind the same ``step(u, z)`` as the filterpy baselines."""
 
     def __init__(self, problem: CartProblem, run: CartRun, n: int, *, resample: str = "systematic",
-                 ess_threshold: float = 0.5, rng: np.random.Generator | None = None):
+                 ess_threshold: float = 0.5, roughening: float = 0.0, rng: np.random.Generator | None = None):
         lin, sensor = problem.assumed, problem.sensor
         F_T, G, sw = lin.F.T.copy(), lin.G.copy(), problem.scenario.disturbance_std
         rng = rng if rng is not None else np.random.default_rng(run.filter_seed)
@@ -57,7 +57,7 @@ class ParticleBaseline:
         self.sensor = sensor
         self.name = "PF"
         self.pf = ParticleFilter(init, transition, lambda p, z: sensor.logpdf(z, p), resample=resample,
-                                 ess_threshold=ess_threshold, seed=rng)
+                                 ess_threshold=ess_threshold, roughening=roughening, seed=rng)
 
     @property
     def x(self) -> np.ndarray:
