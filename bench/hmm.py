@@ -1,7 +1,8 @@
 """HMM benchmark: forward and Viterbi at T = 10,000, K = 50, M = 20 on one core.
 
 Targets: ``forward`` ≤ 25 ms, ``viterbi`` ≤ 30 ms. Prints the best and median of the
-repeats, and ``forward_backward`` for reference. Textbook per-step loops (a normalised
+repeats, and ``forward_backward`` for reference. ``viterbi`` runs numba-compiled; its
+numpy fallback (the same result bit for bit) is timed too. Textbook per-step loops (a normalised
 forward; a Viterbi with ``max`` and ``argmax`` over ``delta[:, None] + log A``) are timed
 beside ours as baselines measured in the same run: this machine is shared and noisy.
 
@@ -22,6 +23,7 @@ import _isolate  # noqa: E402, F401
 
 import numpy as np  # noqa: E402
 
+from estimation import hmm  # noqa: E402
 from estimation.hmm import forward, forward_backward, sample, viterbi  # noqa: E402
 
 
@@ -76,10 +78,13 @@ def main(argv=None) -> int:
     a2, l2 = plain_forward(pi, A, B, obs)
     assert np.allclose(a1, a2) and abs(l1 - l2) < 1e-6 * abs(l1)
     assert np.array_equal(viterbi(pi, A, B, obs)[0], plain_viterbi(pi, A, B, obs)[0])
+    logs = (np.log(pi), np.log(A), np.log(B.T[obs]))
+    viterbi(pi, A, B, obs)  # compile (or load numba's cache) before timing
     print(f"T={T:,}, K={K}, M={M}, one core; best / median of {args.repeats} (ms)")
     for name, fn, target in (("forward", lambda: forward(pi, A, B, obs), 25),
                              ("plain per-step forward (baseline)", lambda: plain_forward(pi, A, B, obs), None),
                              ("viterbi", lambda: viterbi(pi, A, B, obs), 30),
+                             ("viterbi, numpy fallback (no numba)", lambda: hmm._viterbi_numpy(*logs), None),
                              ("plain per-step viterbi (baseline)", lambda: plain_viterbi(pi, A, B, obs), None),
                              ("forward_backward", lambda: forward_backward(pi, A, B, obs), None)):
         best, med = timed(fn, args.repeats)

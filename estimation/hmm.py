@@ -17,9 +17,11 @@ agree, symbols in range) with a ``ValueError`` that names it.
     fit = baum_welch(sequences, K, M, n_iter=100, tol=1e-6, seed=0)
     states, obs = sample(pi, A, B, T, rng)
 
-The recursions are vectorised over states; the loops over time carry two numpy calls a
-step, rescaling every few steps (and every step when values would underflow), and the
-posteriors and expected counts are formed afterwards in whole-array operations.
+The recursions are vectorised over states; the forward and backward loops over time
+carry two numpy calls a step, rescaling every few steps (and every step when values would
+underflow), and the posteriors and expected counts are formed afterwards in whole-array
+operations. Viterbi's max-plus recursion, which numpy cannot hand to BLAS, is compiled
+with numba (a numpy implementation, identical bit for bit, is the fallback).
 """
 
 from __future__ import annotations
@@ -194,15 +196,12 @@ def forward_backward(pi, A, B, obs, *, pairwise: bool = False):
     return gamma, xi, loglik
 
 
-def viterbi(pi, A, B, obs) -> tuple[np.ndarray, float]:
-    """The most probable state path and its log joint probability log P(path, obs), in log space."""
-    pi, A, B, obs = check_hmm(pi, A, B, obs)
-    T, K = obs.size, pi.size
-    with np.errstate(divide="ignore"):
-        logA, logBo, logpi = np.log(A), np.log(_emissions(B, obs)), np.log(pi)
-    varying = A.ndim == 3
+def _viterbi_numpy(logpi, logA, logBo) -> tuple[np.ndarray, float]:
+    """Vectorised over states: per step one (K, K) add, an argmax along rows and a gather."""
+    T, K = logBo.shape
+    varying = logA.ndim == 3
     logAT = np.ascontiguousarray(np.swapaxes(logA, -1, -2))  # [.., j, i]: the max over i runs along rows
-    back = np.empty((T, K), dtype=np.intp)
+    back = np.zeros((T, K), dtype=np.intp)
     d = logpi + logBo[0]
     tmp = np.empty((K, K))
     flat = tmp.reshape(-1)
@@ -217,11 +216,72 @@ def viterbi(pi, A, B, obs) -> tuple[np.ndarray, float]:
     p = int(d.argmax())
     logprob = float(d[p])
     path[-1] = p
-    rows = back.tolist()
     for t in range(T - 1, 0, -1):
-        p = rows[t][p]
+        p = back[t, p]
         path[t - 1] = p
     return path, logprob
+
+
+try:  # numba compiles the max-plus recursion: at K = 50 numpy's per-step calls dominate
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; numpy is the fallback
+    numba = None
+
+if numba is not None:
+    @numba.njit(cache=True, nogil=True)
+    def _viterbi_kernel(logpi, logA, logBo, varying):  # pragma: no cover - compiled
+        T, K = logBo.shape
+        D = np.empty((T, K))  # D[t, j] = δ_t(j)
+        D[0] = logpi + logBo[0]
+        for t in range(1, T):
+            a = logA[t - 1] if varying else logA[0]
+            d, new = D[t - 1], D[t]
+            new[:] = -np.inf
+            for i in range(K):  # i outside, j inside: an elementwise max the compiler vectorises
+                di, row = d[i], a[i]
+                for j in range(K):
+                    v = di + row[j]
+                    if v > new[j]:
+                        new[j] = v
+            for j in range(K):
+                new[j] += logBo[t, j]
+        # Backtrack: the argmax over the very sums the forward pass maximised, the first maximum
+        # winning as in numpy, so the path is the numpy implementation's bit for bit.
+        path = np.empty(T, dtype=np.intp)
+        p = 0
+        for j in range(1, K):
+            if D[T - 1, j] > D[T - 1, p]:
+                p = j
+        logprob = D[T - 1, p]
+        path[T - 1] = p
+        for t in range(T - 1, 0, -1):
+            a = logA[t - 1] if varying else logA[0]
+            best, arg = D[t - 1, 0] + a[0, p], 0
+            for i in range(1, K):
+                v = D[t - 1, i] + a[i, p]
+                if v > best:
+                    best, arg = v, i
+            p = arg
+            path[t - 1] = p
+        return path, logprob
+
+
+def _viterbi_compiled(logpi, logA, logBo) -> tuple[np.ndarray, float]:
+    A3 = np.ascontiguousarray(logA if logA.ndim == 3 else logA[None])
+    path, logprob = _viterbi_kernel(logpi, A3, logBo, logA.ndim == 3)
+    return path, float(logprob)
+
+
+def viterbi(pi, A, B, obs) -> tuple[np.ndarray, float]:
+    """The most probable state path and its log joint probability log P(path, obs), in log space.
+
+    δ_t(j) = max_i [δ_{t−1}(i) + log A(i, j)] + log B(j, o_t); the recursion runs compiled by numba
+    when it imports, else vectorised in numpy; the two give the same path and score bit for bit.
+    """
+    pi, A, B, obs = check_hmm(pi, A, B, obs)
+    with np.errstate(divide="ignore"):
+        logA, logBo, logpi = np.log(A), np.log(_emissions(B, obs)), np.log(pi)
+    return (_viterbi_compiled if numba is not None else _viterbi_numpy)(logpi, logA, logBo)
 
 
 def sample(pi, A, B, T: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -54,6 +54,29 @@ def test_equal_to_brute_force(K, M, T, seed, varying):
         np.testing.assert_allclose(alpha[t], a_t[-1], atol=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_viterbi_equals_the_numpy_one_bit_for_bit(seed):
+    from estimation import hmm
+    rng = np.random.default_rng(seed)
+    K, M, T = int(rng.integers(2, 9)), int(rng.integers(2, 6)), int(rng.integers(2, 300))
+    varying = seed % 2 == 1
+    pi, A, B = random_hmm(K, M, seed, T if varying else None)
+    if seed >= 4:  # zeros: -inf in log space, and exact ties between paths
+        A = np.where(A < 0.15, 0.0, A)
+        A[..., 0] += 1e-3
+        A /= A.sum(axis=-1, keepdims=True)
+        B = np.round(B, 1) + 0.05
+        B /= B.sum(axis=1, keepdims=True)
+    obs = rng.integers(M, size=T)
+    pi, A, B, obs = hmm.check_hmm(pi, A, B, obs)
+    with np.errstate(divide="ignore"):
+        args = (np.log(pi), np.log(A), np.log(B.T[obs]))
+    p1, l1 = hmm._viterbi_numpy(*args)
+    assert hmm.numba is not None, "numba is a dependency"
+    p2, l2 = hmm._viterbi_compiled(*args)
+    assert np.array_equal(p1, p2) and l1 == l2
+
+
 def test_pairwise_posteriors_against_brute_force():
     pi, A, B = random_hmm(3, 3, 5)
     obs = np.array([0, 2, 1, 1, 0])
