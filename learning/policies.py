@@ -237,9 +237,6 @@ def _clamp_allowed(k: int, p: np.ndarray) -> int:
     return k
 
 
-POLICIES = {"greedy": Greedy, "epsilon-greedy": EpsilonGreedy, "softmax": Softmax}
-
-
 def policy_from_dict(d: dict) -> Policy:
     kinds = {"Greedy": Greedy, "EpsilonGreedy": EpsilonGreedy, "Softmax": Softmax}
     d = dict(d)

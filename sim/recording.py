@@ -133,9 +133,6 @@ class StepTable:
         self.times = np.zeros(capacity)
         self.n = 0
 
-    def columns(self, entity: str) -> slice:
-        return self.slices[entity][1]
-
     def row(self, step: int, sim_time: float) -> np.ndarray:
         """The next row to fill (a view into the table)."""
         i = self.n

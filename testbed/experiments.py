@@ -7,7 +7,6 @@ the worlds in ``sim``.
 from __future__ import annotations
 
 import json
-import math
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -280,7 +279,3 @@ def run_identification(*, steps: int, samples: int, burn_in: int, seed: int, out
 def config_dict(cfg) -> dict:
     d = asdict(cfg)
     return json.loads(json.dumps(d, default=str))
-
-
-def finite_or_none(x: float) -> float | None:
-    return x if math.isfinite(x) else None
