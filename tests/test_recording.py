@@ -158,7 +158,7 @@ def _wait_for_steps(path: Path, timeout: float = 60.0) -> None:
     raise AssertionError(f"{path} did not grow")
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT])
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGINT, signal.SIGTERM])
 def test_killed_run_leaves_a_readable_recording(tmp_path, sig):
     proc = subprocess.Popen([sys.executable, "-m", "testbed.cli", "learn", "--episodes", "100000", "--quiet",
                              "--out", str(tmp_path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -175,11 +175,11 @@ def test_killed_run_leaves_a_readable_recording(tmp_path, sig):
     finally:
         if proc.poll() is None:
             proc.kill()
-    if sig == signal.SIGINT:
+    if sig != signal.SIGKILL:  # Ctrl-C and SIGTERM unwind: the recording is closed with its footer
         assert proc.returncode == 130
         assert "interrupted" in proc.stderr.read().decode()
     rec = read_recording(files[0])
-    assert rec.steps > 100 and rec.complete == (sig == signal.SIGINT)
+    assert rec.steps > 100 and rec.complete == (sig != signal.SIGKILL)
     out = _cli("replay", files[0])
     assert out.returncode == 0 and "steps:" in out.stdout
 
