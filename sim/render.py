@@ -12,11 +12,13 @@ class OffscreenRenderer:
     def __init__(self, model: mujoco.MjModel, width: int = 320, height: int = 240, camera: str | int = -1):
         self.model, self.width, self.height, self.camera = model, width, height, camera
         self._renderer: mujoco.Renderer | None = None
+        self.option = mujoco.MjvOption()
+        self.option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False  # rays would hide the maze
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         if self._renderer is None:
             self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-        self._renderer.update_scene(data, camera=self.camera)
+        self._renderer.update_scene(data, camera=self.camera, scene_option=self.option)
         return self._renderer.render()
 
     def close(self) -> None:

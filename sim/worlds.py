@@ -118,7 +118,7 @@ def build_maze(layout: Layout, *, n_rangefinders: int = 8, timestep: float = TIM
         world.add_site(name=f"goal_{cell[0]}_{cell[1]}", type=mujoco.mjtGeom.mjGEOM_BOX,
                        size=[0.45 * s, 0.45 * s, 0.005], pos=[x, y, 0.005], rgba=[0.2, 0.8, 0.3, 0.6])
     world.add_light(name="sun", pos=[width / 2, height / 2, 10.0], dir=[0, 0, -1], diffuse=[0.8, 0.8, 0.8])
-    world.add_camera(name="top", pos=[width / 2, height / 2, 1.2 * max(width, height) + 1.0], quat=[1, 0, 0, 0],
+    world.add_camera(name="top", pos=[width / 2, height / 2, 0.9 * max(width, height) + 1.0], quat=[1, 0, 0, 0],
                      fovy=60.0)
 
     x0, y0 = layout.cell_to_world(layout.start)
