@@ -135,8 +135,11 @@ def belief_image(layout: Layout, belief: np.ndarray, true_cell: int | None = Non
         v = b[layout.cell_index(cell)]
         img[cell] = (255, int(255 * (1 - v)), int(255 * (1 - v)))
     img = np.kron(img, np.ones((scale, scale, 1), dtype=np.uint8))
-    if true_cell is not None:
+    if true_cell is not None:  # outline the true cell, a border of scale/6 pixels
         r, c = layout.free_cells[true_cell]
-        img[r * scale:(r + 1) * scale, [c * scale, (c + 1) * scale - 1]] = (0, 90, 255)
-        img[[r * scale, (r + 1) * scale - 1], c * scale:(c + 1) * scale] = (0, 90, 255)
+        w = max(1, scale // 6)
+        top, left = r * scale, c * scale
+        for sl in (np.s_[top:top + scale, left:left + w], np.s_[top:top + scale, left + scale - w:left + scale],
+                   np.s_[top:top + w, left:left + scale], np.s_[top + scale - w:top + scale, left:left + scale]):
+            img[sl] = (0, 90, 255)
     return img
