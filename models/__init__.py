@@ -1,1 +1,2 @@
-"""MJCF worlds and maze layouts shipped with the testbed (data only; found with importlib.resources)."""
+"""MJCF worlds and maze layouts shipped with the testbed: data only, installed as ``sim.models``
+and found with ``sim.layouts.models_dir()``."""

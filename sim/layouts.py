@@ -304,10 +304,18 @@ def generate_maze(rows: int, cols: int, seed: int) -> str:
     return f"name: random:{rows}x{cols}:{seed}\n" + "\n".join("".join(row) for row in grid) + "\n"
 
 
+def models_dir() -> Path:
+    """The shipped ``models/`` folder: installed as ``sim/models`` (no top-level ``models`` package to
+    collide with a user's own), or the repository's ``models/`` when running from a checkout."""
+    try:
+        return Path(str(resources.files("sim.models")))
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "models"
+
+
 def shipped_layouts() -> list[str]:
     """Names of the layouts shipped in ``models/mazes``."""
-    folder = resources.files("models") / "mazes"
-    return sorted(p.name[:-4] for p in folder.iterdir() if p.name.endswith(".txt"))
+    return sorted(p.stem for p in (models_dir() / "mazes").glob("*.txt"))
 
 
 _RANDOM = re.compile(r"^random:(\d+)x(\d+):(-?\d+)$")
@@ -327,7 +335,7 @@ def load_layout(spec: str | Layout, *, cell_size: float = 1.0) -> Layout:
         return parse_layout(generate_maze(r, c, seed), source=spec, cell_size=cell_size)
     if spec.startswith("random:"):
         raise ValueError(f"layout {spec!r}: random layouts are written 'random:RxC:SEED', e.g. 'random:7x9:0'")
-    shipped = resources.files("models") / "mazes" / f"{spec}.txt"
+    shipped = models_dir() / "mazes" / f"{spec}.txt"
     if shipped.is_file():
         return parse_layout(shipped.read_text(), name=spec, source=f"models/mazes/{spec}.txt", cell_size=cell_size)
     path = Path(spec)

@@ -18,13 +18,12 @@ Example::
 
 from __future__ import annotations
 
-from importlib import resources
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from .layouts import WALL, Layout
+from .layouts import WALL, Layout, models_dir
 
 #: Physics settings of the maze robot (SI units).
 ROBOT = dict(radius=0.3, half_height=0.1, mass=1.0, kv=40.0, kv_yaw=2.0, z=0.15, vmax=20.0, wmax=40.0)
@@ -47,7 +46,7 @@ def went_unstable(data: mujoco.MjData) -> bool:
 
 def model_path(name: str) -> Path:
     """Path of a file shipped in ``models/`` (``"cart.xml"``, ``"mazes/old_town.txt"``)."""
-    path = Path(str(resources.files("models") / name))
+    path = models_dir() / name
     if not path.is_file():
         raise ValueError(f"{name!r} is not a file shipped in models/ ({path})")
     return path

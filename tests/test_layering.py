@@ -6,9 +6,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-ALLOWED = {"sim": {"sim", "models"}, "learning": {"learning", "sim", "models"},
-           "estimation": {"estimation", "sim", "models"},
-           "testbed": {"testbed", "sim", "learning", "estimation", "models"}}
+ALLOWED = {"sim": {"sim"}, "learning": {"learning", "sim"}, "estimation": {"estimation", "sim"},
+           "testbed": {"testbed", "sim", "learning", "estimation"}}
 
 
 def imported_packages(path: Path) -> set[str]:
@@ -18,7 +17,7 @@ def imported_packages(path: Path) -> set[str]:
             out |= {a.name.split(".")[0] for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
             out.add(node.module.split(".")[0])
-    return out & set(ALLOWED)
+    return out & (set(ALLOWED) | {"models"})
 
 
 @pytest.mark.parametrize("package", sorted(ALLOWED))

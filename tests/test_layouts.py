@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -100,3 +102,12 @@ def test_layout_header_goal_names_a_square():
     with pytest.raises(ValueError, match="goal: 'Z' names no square"):
         parse_layout("goal: Z\nS.A\n...")
     assert np.all([c in parse_layout("goal: A\nS.A\n...").goals for c in [(0, 2)]])
+
+
+def test_shipped_files_are_found_where_the_package_is():
+    import sim
+    from sim.layouts import models_dir
+    root = models_dir()
+    assert (root / "cart.xml").is_file() and (root / "mazes" / "old_town.txt").is_file()
+    installed = "site-packages" in str(Path(sim.__file__))
+    assert (root.parent.name == "sim") == installed  # installed: sim/models; a checkout: ./models
