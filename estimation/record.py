@@ -74,3 +74,34 @@ def log_comparison(recorder: Recorder, result: CompareResult, *, max_runs: int =
         name = row["filter"] + (f"-{row['particles']}" if row["particles"] else "")
         recorder.log(f"estimation/summary/{row['scenario']}/{name}/pos_rmse", rr.Scalars(row["pos_rmse"]), step=0)
     recorder.flush()
+
+
+def verify_comparison(recording) -> tuple[bool, str]:
+    """Re-simulate the recorded scenarios (truth from MuJoCo, readings from the seeded sensors)
+    and compare them with the recording bit for bit. ``recording`` is a ``sim.recording.Recording``."""
+    import dataclasses
+
+    from .cart import CartProblem, get_scenario
+    config = recording.metadata.get("config", {})
+    prefix = "/estimation/"
+    found: dict[str, set[int]] = {}
+    for entity in recording.entities:
+        parts = entity[len(prefix):].split("/") if entity.startswith(prefix) else []
+        if len(parts) >= 3 and parts[1].startswith("seed") and parts[2] == "truth":
+            found.setdefault(parts[0], set()).add(int(parts[1][4:]))
+    if not found:
+        return False, "the recording holds no estimator runs to verify"
+    checked = 0
+    for scenario, seeds in sorted(found.items()):
+        sc = get_scenario(scenario)
+        if config.get("steps"):
+            sc = dataclasses.replace(sc, steps=int(config["steps"]))
+        runs = CartProblem(sc).simulate(sorted(seeds))
+        for run in runs:
+            base = f"{prefix}{scenario}/seed{run.seed}"
+            for name, values in (("truth", run.truth), ("measurement", run.measurements)):
+                _, recorded = recording.series(f"{base}/{name}")
+                if recorded.shape != values.shape or recorded.tobytes() != values.tobytes():
+                    return False, f"{base}/{name} differs from the re-simulated run"
+            checked += 1
+    return True, f"truth and readings match bit for bit in {checked} re-simulated runs"

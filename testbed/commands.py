@@ -216,7 +216,11 @@ def _run_replay(args) -> int:
     rec = _read(args.file)
     print(summarise(rec))
     if args.verify:
-        ok, message = verify_recording(rec)
+        if rec.metadata.get("kind") == "estimate":
+            from estimation.record import verify_comparison
+            ok, message = verify_comparison(rec)
+        else:
+            ok, message = verify_recording(rec)
         print(("verify: OK, " if ok else "verify: FAILED, ") + message)
         return 0 if ok else 1
     return 0

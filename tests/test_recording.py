@@ -229,6 +229,8 @@ def test_cli_estimate(tmp_path):
     truth = rec.series("/estimation/gaussian/seed0/truth")[1]
     assert truth.shape == (40, 2)
     assert rrd.with_suffix(".json").exists()
+    out = _cli("replay", rrd, "--verify")
+    assert out.returncode == 0 and "verify: OK, truth and readings match bit for bit in 4" in out.stdout
 
 
 def test_cli_demo_end_to_end(tmp_path):
