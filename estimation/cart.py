@@ -90,12 +90,13 @@ class Scenario:
 
 
 SCENARIOS = {
-    "gaussian": Scenario("gaussian", "gaussian", {"sigma": 0.05}),
-    "outliers": Scenario("outliers", "outliers", {"sigma": 0.05, "p_outlier": 0.08, "low": -4.0, "high": 4.0}),
+    # σ comes from the position sensor's noise attribute in models/cart.xml (0.05 m)
+    "gaussian": Scenario("gaussian", "gaussian"),
+    "outliers": Scenario("outliers", "outliers", {"p_outlier": 0.08, "low": -4.0, "high": 4.0}),
     # The beacon stands 0.3 m off the rail at x = 0.2 (models/cart.xml) and the start is uncertain (0.5 m):
     # the range alone cannot tell which side of the beacon the cart is on.
-    "range": Scenario("range", "beacon", {"sigma": 0.05}, x0_std=(0.5, 0.1)),
-    "mismatch": Scenario("mismatch", "gaussian", {"sigma": 0.05}, damping_factor=4.0),
+    "range": Scenario("range", "beacon", x0_std=(0.5, 0.1)),
+    "mismatch": Scenario("mismatch", "gaussian", damping_factor=4.0),
 }
 
 

@@ -69,7 +69,8 @@ class Posterior:
 
     def table(self) -> str:
         s = self.summary()
-        rows = ["| parameter | true | posterior mean | 95% credible interval | ESS |", "|---|---:|---:|---:|---:|"]
+        rows = ["| parameter | true (models/cart.xml) | posterior mean | 95% credible interval | ESS |",
+                "|---|---:|---:|---:|---:|"]
         for name, unit in (("damping", "N s/m"), ("sigma", "m")):
             r = s[name]
             rows.append(f"| {name} ({unit}) | {r['true']:.4g} | {r['mean']:.4g} | [{r['lo']:.4g}, {r['hi']:.4g}] | "

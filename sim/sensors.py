@@ -108,10 +108,25 @@ class BeaconRange:
 SENSORS = {"gaussian": GaussianPosition, "outliers": OutlierPosition, "beacon": BeaconRange}
 
 
+def model_sigma(model: mujoco.MjModel, sensor: str = "position") -> float | None:
+    """The ``noise`` attribute of a sensor in the MJCF (MuJoCo stores it but adds no noise)."""
+    try:
+        noise = float(model.sensor(sensor).noise[0])
+    except KeyError:
+        return None
+    return noise if noise > 0 else None
+
+
 def make_sensor(name: str, model: mujoco.MjModel | None = None, **kwargs):
-    """A sensor model by name: ``gaussian``, ``outliers`` or ``beacon`` (the beacon read from ``model``)."""
+    """A sensor model by name: ``gaussian``, ``outliers`` or ``beacon``.
+
+    With ``model``, σ defaults to the MJCF position sensor's ``noise`` attribute (0.05 m in
+    ``models/cart.xml``) and the beacon stands at the model's ``beacon`` site.
+    """
     if name not in SENSORS:
         raise ValueError(f"sensor must be one of {sorted(SENSORS)}, got {name!r}")
+    if model is not None and "sigma" not in kwargs and model_sigma(model) is not None:
+        kwargs["sigma"] = model_sigma(model)
     if name == "beacon" and model is not None and "beacon" not in kwargs:
         return BeaconRange.from_model(model, **kwargs)
     return SENSORS[name](**kwargs)

@@ -257,3 +257,14 @@ def test_comparison_is_deterministic():
     for ta, tb in zip(a.traces, b.traces):
         assert ta.x.tobytes() == tb.x.tobytes() and ta.P.tobytes() == tb.P.tobytes()
     assert a.runs["range"][0].measurements.tobytes() == b.runs["range"][0].measurements.tobytes()
+
+
+def test_sensor_noise_defaults_to_the_mjcf_noise_attribute():
+    from sim.sensors import make_sensor
+    from sim.worlds import load_model, model_path
+    model = load_model(model_path("cart.xml"))
+    assert model.sensor("position").noise[0] == 0.05  # stored by MuJoCo, never applied by it
+    assert make_sensor("gaussian", model).sigma == 0.05
+    assert make_sensor("gaussian", model, sigma=0.2).sigma == 0.2
+    beacon = make_sensor("beacon", model)
+    assert (beacon.bx, beacon.by, beacon.sigma) == (0.2, 0.3, 0.05)
