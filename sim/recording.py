@@ -150,8 +150,7 @@ class StepTable:
             return
         for entity, (kind, cols, offset) in self.slices.items():
             block = self.data[:n, cols]
-            indexes = [rr.TimeColumn("step", sequence=self.steps[:n] + offset),
-                       rr.TimeColumn("sim_time", duration=self.times[:n])]
+            indexes = _time_columns({"step": self.steps[:n] + offset, "sim_time": self.times[:n]})
             if kind == "pose":
                 columns = rr.Transform3D.columns(translation=block[:, 0:3].copy(),
                                                  quaternion=block[:, [4, 5, 6, 3]])  # wxyz -> xyzw
@@ -161,11 +160,19 @@ class StepTable:
         self.n = 0
 
 
+def _time_columns(times: dict) -> list:
+    """``rr.TimeColumn``s: ``sim_time`` a duration in seconds, every other timeline a sequence."""
+    return [rr.TimeColumn(name, duration=np.asarray(v, dtype=np.float64)) if name == "sim_time"
+            else rr.TimeColumn(name, sequence=np.asarray(v, dtype=np.int64)) for name, v in times.items()]
+
+
 class Recorder:
     """One run's rerun stream, saved to ``path`` (see the module docstring).
 
-    Per-step data goes through :meth:`scalars` and :meth:`transform` (buffered,
-    sent in columns); one-off data through :meth:`log` and :meth:`static`.
+    Per-step data goes through :meth:`scalars` and :meth:`transform` (buffered, sent in
+    columns) or, for rows filled in place, a :meth:`table`; a series already in arrays goes
+    whole through :meth:`columns` and :meth:`poses`; one-off data through :meth:`log` and
+    :meth:`static`.
     Close it (or use ``with``) to write the footer; data flushed before a crash
     stays readable.
     """
@@ -235,6 +242,18 @@ class Recorder:
         buf.extra.append(quaternion_xyzw)
         self._tick()
 
+    def columns(self, entity: str, values, **times) -> None:
+        """Send a whole series at once: ``values`` ``(n,)`` or ``(n, k)`` Scalars at the time arrays
+        ``step=…``, ``sim_time=…``, ``episode=…`` (each of length n), in one ``send_columns``."""
+        self.rec.send_columns(entity, indexes=_time_columns(times),
+                              columns=rr.Scalars.columns(scalars=np.array(values, dtype=np.float64)))
+
+    def poses(self, entity: str, translations, quaternions_xyzw, **times) -> None:
+        """Send a whole pose series (``Transform3D``) at once, like :meth:`columns`."""
+        self.rec.send_columns(entity, indexes=_time_columns(times), columns=rr.Transform3D.columns(
+            translation=np.array(translations, dtype=np.float64),
+            quaternion=np.array(quaternions_xyzw, dtype=np.float64)))
+
     def table(self, layout: dict[str, tuple[str, int, int]], capacity: int = 4096) -> StepTable:
         """A :class:`StepTable` flushed with this recorder; fill rows with :meth:`StepTable.row`
         and call :meth:`tick` after each."""
@@ -261,13 +280,7 @@ class Recorder:
         for entity, buf in self._buffers.items():
             if not buf.values:
                 continue
-            indexes = []
-            for name in buf.timelines:
-                vals = buf.index[name]
-                if name == "sim_time":
-                    indexes.append(rr.TimeColumn(name, duration=np.asarray(vals, dtype=np.float64)))
-                else:
-                    indexes.append(rr.TimeColumn(name, sequence=np.asarray(vals, dtype=np.int64)))
+            indexes = _time_columns(buf.index)
             if buf.kind == "scalars":
                 values = np.asarray(buf.values, dtype=np.float64)
                 columns = rr.Scalars.columns(scalars=values)
@@ -590,26 +603,40 @@ def read_recording(path: str | Path) -> Recording:
             if tl is None:
                 continue
             idx = batch.column(tl).to_numpy(zero_copy_only=False).astype(np.int64)
-            vals = batch.column("Scalars:scalars").to_pylist()
             entry = raw.setdefault(entity, {"timeline": tl, "index": [], "values": []})
             entry["index"].append(idx)
-            entry["values"].extend(vals)
+            entry["values"].append(_scalar_rows(batch.column("Scalars:scalars")))
     columns, episodes = {}, {}
     for entity, entry in raw.items():
         idx = np.concatenate(entry["index"])
         order = np.argsort(idx, kind="stable")
-        values = entry["values"]
-        width = max((len(v) for v in values if v is not None), default=1)
-        arr = np.full((len(values), width), np.nan)
-        for i, v in enumerate(values):
-            if v is not None:
-                arr[i, :len(v)] = v
+        width = max(v.shape[1] for v in entry["values"])
+        arr = np.concatenate([np.pad(v, ((0, 0), (0, width - v.shape[1])), constant_values=np.nan)
+                              for v in entry["values"]])
         out = {"timeline": entry["timeline"], "index": idx[order], "values": arr[order]}
         (columns if entry["timeline"] == "step" else episodes)[entity] = out
     meta = json.loads(text.get("/meta/json", "{}"))
     env = json.loads(text.get("/meta/env", "{}"))
     spans = {tl: (min(v), max(v)) for tl, v in timelines.items()}
     return Recording(path, meta, env, sorted(entities), spans, columns, episodes, text, events, complete)
+
+
+def _scalar_rows(col) -> np.ndarray:
+    """A ``Scalars:scalars`` list column as an ``(n, width)`` float array, NaN-padded, without a
+    Python loop over rows in the usual case of equal lengths and no nulls."""
+    col = col.combine_chunks() if hasattr(col, "combine_chunks") else col
+    n = len(col)
+    lengths = col.value_lengths().to_numpy(zero_copy_only=False)
+    if col.null_count == 0 and n and np.all(lengths == lengths[0]):
+        flat = col.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
+        return flat.reshape(n, int(lengths[0]))
+    rows = col.to_pylist()
+    width = max((len(v) for v in rows if v is not None), default=1)
+    out = np.full((n, width), np.nan)
+    for i, v in enumerate(rows):
+        if v is not None:
+            out[i, :len(v)] = v
+    return out
 
 
 def _fmt(v: float) -> str:
@@ -640,8 +667,7 @@ def summarise(rec: Recording) -> str:
     lines.append(f"  steps: {rec.steps}   episodes: {rec.n_episodes}")
     finals = []
     for entity in sorted(rec.columns) + sorted(rec.episodes):
-        if entity.startswith(("/metrics", "/episodes", "/estimation/summary", "/learning/eval", "/localize/accuracy")) \
-                and not entity.endswith("/identify/truth"):
+        if entity.startswith(("/metrics", "/episodes", "/estimation/summary", "/learning/eval", "/localize/accuracy")):
             _, vals = rec.series(entity)
             if len(vals):
                 finals.append(f"{entity} = {', '.join(_fmt(v) for v in vals[-1][:4])}")
