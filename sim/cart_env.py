@@ -84,9 +84,9 @@ class CartEnv(gym.Env):
         f_lo, f_hi = self.model.actuator_ctrlrange[0]
         self._f_lo, self._f_hi = float(f_lo), float(f_hi)
         self.action_space = spaces.Box(np.float32(f_lo), np.float32(f_hi), shape=(1,), dtype=np.float32)
-        self._low = np.array([lo, -V_MAX, lo, -V_MAX])
-        self._high = np.array([hi, V_MAX, hi, V_MAX])
-        self.observation_space = spaces.Box(self._low, self._high, dtype=np.float64)
+        self._rail = (float(lo), float(hi))
+        self.observation_space = spaces.Box(np.array([lo, -V_MAX, lo, -V_MAX]), np.array([hi, V_MAX, hi, V_MAX]),
+                                            dtype=np.float64)
         self._renderer = OffscreenRenderer(self.model, width, height, camera="side") if render_mode else None
         self._waypoints = np.zeros(2)
 
@@ -149,8 +149,12 @@ class CartEnv(gym.Env):
     def _obs(self) -> np.ndarray:
         d = self.data
         xt, vt = self.target_at(d.time)
-        v = min(max(d.qvel[0], -V_MAX), V_MAX)
-        return np.array((d.qpos[0], v, xt, vt))  # x and the target lie on the rail by construction
+        lo, hi = self._rail
+        # The end stops are soft constraints: pressed hard, the cart sinks a few mm past them. The
+        # observation stays in its Box; info["truth"] keeps the exact state.
+        x = min(max(float(d.qpos[0]), lo), hi)
+        v = min(max(float(d.qvel[0]), -V_MAX), V_MAX)
+        return np.array((x, v, xt, vt))  # the target lies on the rail by construction
 
     def _info(self, obs: np.ndarray) -> dict:
         truth = np.array((self.data.qpos[0], self.data.qvel[0]))

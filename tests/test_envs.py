@@ -225,6 +225,18 @@ def test_cart_tracks_info_and_reward():
     assert obs[1] > 0  # pushed right
 
 
+def test_cart_pressed_into_an_end_stop_stays_in_its_observation_space():
+    env = gym.make("testbed/Cart-v0", disturbance_std=5.0).unwrapped
+    env.reset(seed=0)
+    beyond = 0
+    for _ in range(300):
+        obs, _, _, _, info = env.step(np.array([10.0], dtype=np.float32))
+        assert env.observation_space.contains(obs)
+        beyond += info["truth"][0] > 2.0
+    assert beyond > 0  # the soft end stop does let the true cart sink past 2 m: the clamp is needed
+    assert obs[0] == 2.0
+
+
 def test_cart_waypoints_are_seeded():
     a = gym.make("testbed/Cart-v0", target="waypoints")
     b = gym.make("testbed/Cart-v0", target="waypoints")
