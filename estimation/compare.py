@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.stats import chi2
+from tqdm import tqdm
 
 from .baselines import BASELINES, innovation_stats
 from .cart import CartProblem, CartRun, get_scenario
@@ -207,28 +208,21 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
         sc = get_scenario(name)
         if steps is not None:
             sc = dataclasses.replace(sc, steps=int(steps))
-        problems[sc.name] = (CartProblem(sc), None)
+        problems[sc.name] = CartProblem(sc)
         for f in filters:
-            if applicable(f, problems[sc.name][0]):
+            if applicable(f, problems[sc.name]):
                 for n in (particles if f == "pf" else [None]):
                     jobs.append((sc.name, f, n))
-    runs = {name: prob.simulate(seeds) for name, (prob, _) in problems.items()}
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=len(jobs) * len(seeds), unit="run", leave=False)
+    runs = {name: prob.simulate(seeds) for name, prob in problems.items()}
     rows, traces = [], []
-    for sc_name, f, n in jobs:
-        prob = problems[sc_name][0]
-        group = []
-        for run in runs[sc_name]:
-            group.append(run_filter(f, prob, run, n or 0, keep_clouds=keep_clouds, **pf_kwargs))
-            if bar is not None:
+    with tqdm(total=len(jobs) * len(seeds), unit="run", leave=False, disable=not progress) as bar:
+        for sc_name, f, n in jobs:
+            group = []
+            for run in runs[sc_name]:
+                group.append(run_filter(f, problems[sc_name], run, n or 0, keep_clouds=keep_clouds, **pf_kwargs))
                 bar.update(1)
-        rows.append(summarise(group))
-        traces += group
-    if bar is not None:
-        bar.close()
+            rows.append(summarise(group))
+            traces += group
     return CompareResult(rows, traces, runs)
 
 

@@ -119,7 +119,8 @@ def localize(layout: str | Layout = "labyrinth", *, slip: float = 0.2, flip: flo
     flips = rng.random((len(readings), 4)) < flip
     symbols = np.array(readings) ^ (flips @ (1 << np.arange(4)))
     B = sensor_matrix(lay, flip)
-    A = np.stack([transition_matrix(lay, a, slip) for a in actions]) if actions else np.eye(lay.n_free)[None]
+    per_action = {a: transition_matrix(lay, a, slip) for a in set(actions)}  # four matrices, not one a step
+    A = np.stack([per_action[a] for a in actions]) if actions else np.eye(lay.n_free)[None]
     pi = np.full(lay.n_free, 1.0 / lay.n_free)
     alpha, loglik = forward(pi, A, B, symbols)
     gamma, _ = forward_backward(pi, A, B, symbols)

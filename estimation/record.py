@@ -32,40 +32,37 @@ def _weight_colors(w: np.ndarray) -> np.ndarray:
 
 def log_comparison(recorder: Recorder, result: CompareResult, *, max_runs: int = 2) -> None:
     import mujoco
+
+    from .cart import CartProblem
     recorder.static("meta/table", rr.TextDocument(markdown_table(result.rows), media_type=rr.MediaType.MARKDOWN))
-    first = True
+    shown = {}  # (scenario, seed) -> run, for the first max_runs seeds of each scenario
     for scenario, runs in result.runs.items():
         for run in runs[:max_runs]:
+            shown[scenario, run.seed] = run
             base = f"estimation/{scenario}/seed{run.seed}"
-            for k in range(len(run.truth)):
-                t = float(run.times[k])
-                recorder.scalars(f"{base}/truth", run.truth[k].copy(), step=k, sim_time=t)
-                recorder.scalars(f"{base}/measurement", run.measurements[k].copy(), step=k, sim_time=t)
-                recorder.scalars(f"{base}/control", float(run.controls[k]), step=k, sim_time=t)
-            if first:
-                from .cart import CartProblem
-                model = CartProblem(scenario).model
-                data = mujoco.MjData(model)
-                log_world(recorder, model, data)
-                cart = model.body("cart").id
-                z0 = float(model.body_pos[cart][2])
-                for k in range(len(run.truth)):
-                    recorder.transform("world/bodies/cart", np.array([run.truth[k, 0], 0.0, z0]),
-                                       np.array([0.0, 0.0, 0.0, 1.0]), step=k, sim_time=float(run.times[k]))
-                first = False
+            times = {"step": np.arange(len(run.truth)), "sim_time": run.times}
+            recorder.columns(f"{base}/truth", run.truth, **times)
+            recorder.columns(f"{base}/measurement", run.measurements, **times)
+            recorder.columns(f"{base}/control", run.controls, **times)
+    if shown:  # the true cart on its rail, for the first run shown
+        (scenario, _), run = next(iter(shown.items()))
+        model = CartProblem(scenario).model
+        log_world(recorder, model, mujoco.MjData(model))
+        z0 = float(model.body_pos[model.body("cart").id][2])
+        T = len(run.truth)
+        recorder.poses("world/bodies/cart", np.column_stack([run.truth[:, 0], np.zeros(T), np.full(T, z0)]),
+                       np.tile([0.0, 0.0, 0.0, 1.0], (T, 1)), step=np.arange(T), sim_time=run.times)
     for tr in result.traces:
-        runs = result.runs[tr.scenario]
-        if tr.seed not in [r.seed for r in runs[:max_runs]]:
+        run = shown.get((tr.scenario, tr.seed))
+        if run is None:
             continue
-        run = next(r for r in runs if r.seed == tr.seed)
         name = tr.filter + (f"-{tr.particles}" if tr.particles else "")
         base = f"estimation/{tr.scenario}/seed{tr.seed}/{name}"
-        for k in range(len(tr.x)):
-            t = float(run.times[k])
-            sd = np.sqrt(np.maximum(np.diag(tr.P[k]), 0.0))
-            for i, label in enumerate(("position", "velocity")):
-                recorder.scalars(f"{base}/{label}", np.array([tr.x[k, i] - 2 * sd[i], tr.x[k, i],
-                                                              tr.x[k, i] + 2 * sd[i]]), step=k, sim_time=t)
+        sd = np.sqrt(np.maximum(np.diagonal(tr.P, axis1=1, axis2=2), 0.0))  # (T, 2)
+        times = {"step": np.arange(len(tr.x)), "sim_time": run.times}
+        for i, label in enumerate(("position", "velocity")):
+            band = np.column_stack([tr.x[:, i] - 2 * sd[:, i], tr.x[:, i], tr.x[:, i] + 2 * sd[:, i]])
+            recorder.columns(f"{base}/{label}", band, **times)
         for k, particles, weights in tr.clouds:
             recorder.log(f"particles/{tr.scenario}/seed{tr.seed}/{name}",
                          rr.Points2D(particles.copy(), colors=_weight_colors(weights), radii=0.003),

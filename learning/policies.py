@@ -135,7 +135,6 @@ def greedy_action(row: list[float], u: float, mask=None) -> int:
 class Policy:
     """Base: holds a schedule for its parameter; ``value`` is the one in force."""
 
-    name = "policy"
     param: str | None = None
 
     def __init__(self, schedule: Schedule | None = None):
@@ -153,8 +152,6 @@ class Policy:
 
 class Greedy(Policy):
     """Always the best action; ties broken at random."""
-
-    name = "greedy"
 
     def __init__(self):
         super().__init__(None)
@@ -175,7 +172,6 @@ class Greedy(Policy):
 class EpsilonGreedy(Policy):
     """With probability ε a uniformly random (allowed) action, otherwise the greedy one."""
 
-    name = "epsilon-greedy"
     param = "epsilon"
 
     def __init__(self, epsilon: float | Schedule = 0.1):
@@ -204,7 +200,6 @@ class EpsilonGreedy(Policy):
 class Softmax(Policy):
     """Boltzmann exploration: P(a) ∝ exp(Q(a)/τ); τ → 0 is greedy, τ → ∞ uniform."""
 
-    name = "softmax"
     param = "tau"
 
     def __init__(self, tau: float | Schedule = 1.0):

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from tqdm import tqdm
 
 from .agents import TabularAgent
 from .policies import greedy_action
@@ -102,12 +103,9 @@ def train(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None 
         raise ValueError(f"agent table is {agent.n_states}x{agent.n_actions}, env spaces are {n_s}x{n_a}")
     if episodes < 0:
         raise ValueError(f"episodes must be >= 0, got {episodes}")
-    returns, lengths, params, walls = (np.zeros(episodes) for _ in range(4))
+    returns, params, walls = np.zeros(episodes), np.zeros(episodes), np.zeros(episodes)
     lengths = np.zeros(episodes, dtype=np.int64)
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=episodes, unit="ep", leave=False)
+    bar = tqdm(total=episodes, unit="ep", leave=False, disable=not progress)
     t0 = time.perf_counter()
     total_steps = 0
     for ep in range(episodes):
@@ -133,12 +131,10 @@ def train(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None 
         walls[ep] = time.perf_counter() - t0
         if callback is not None:
             callback(ep, {"return": g, "length": t, "param": agent.policy.value})
-        if bar is not None:
-            bar.update(1)
-            if ep % 50 == 0:
-                bar.set_postfix(ret=f"{g:.1f}")
-    if bar is not None:
-        bar.close()
+        bar.update(1)
+        if progress and ep % 50 == 0:
+            bar.set_postfix(ret=f"{g:.1f}")
+    bar.close()
     return TrainResult(returns, lengths, params, walls, total_steps)
 
 

@@ -117,7 +117,6 @@ class MazeEnv(gym.Env):
         high = np.array([lay.cols * s, lay.rows * s, ROBOT["vmax"], ROBOT["vmax"], math.pi] + [self.range_max] * n)
         self.observation_space = spaces.Box(low, high, dtype=np.float64)
         self.action_space = spaces.Discrete(5)
-        self._low, self._high = low, high
         self._vmax = ROBOT["vmax"]
         self._rows, self._cell_size, self._goals = lay.rows, lay.cell_size, lay.goals
         self._n_obs = low.shape[0]

@@ -45,10 +45,11 @@ def apply_config(args: argparse.Namespace) -> None:
     args.config_data = data
 
 
-# -- worlds ------------------------------------------------------------------------------------
-def _setup_worlds(p: argparse.ArgumentParser) -> None:
-    pass
+def _no_options(p: argparse.ArgumentParser) -> None:
+    """Subcommands with only the common options."""
 
+
+# -- worlds ------------------------------------------------------------------------------------
 
 def _run_worlds(args) -> int:
     print("Layouts (testbed/Maze-v0 layout=...):")
@@ -64,10 +65,6 @@ def _run_worlds(args) -> int:
 
 
 # -- demo --------------------------------------------------------------------------------------
-def _setup_demo(p: argparse.ArgumentParser) -> None:
-    pass
-
-
 def _run_demo(args) -> int:
     """Q-learning and SARSA on old_town, then PF against KF and UKF on the cart scenarios, all recorded."""
     from estimation.compare import markdown_table
@@ -278,11 +275,10 @@ def _setup_identify(p: argparse.ArgumentParser) -> None:
 
 def _run_identify(args) -> int:
     from .experiments import run_identification
-    if args.source is not None:
-        _read(args.source)  # a bad file: one line, exit 2
+    source = _read(args.source) if args.source is not None else None  # a bad file: one line, exit 2
     post, comparison, rrd = run_identification(steps=args.steps, samples=args.samples, burn_in=args.burn_in,
                                                seed=args.seed, out=args.out, stem=f"identify-{stamp()}",
-                                               source=args.source)
+                                               source=source)
     print("Bayesian identification of the cart (models/cart.xml) from noisy positions\n")
     print(post.table())
     print("\n| Kalman filter | damping | sigma | position RMSE on 5 fresh runs |\n|---|---:|---:|---:|")
@@ -293,14 +289,14 @@ def _run_identify(args) -> int:
 
 
 COMMANDS = {
+    "demo": (_no_options, _run_demo, "the main job: train Q-learning and SARSA on old_town, compare PF with "
+                                     "KF and UKF on the cart, record everything"),
+    "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
+    "estimate": (_setup_estimate, _run_estimate, "compare the particle filter with filterpy's Kalman filters on the cart"),
+    "localize": (_setup_localize, _run_localize, "HMM localisation of the maze robot: filter, smooth, Viterbi"),
     "identify": (_setup_identify, _run_identify, "MCMC posterior of the cart's damping and sensor noise, and a KF "
                                                  "tuned from it"),
-    "localize": (_setup_localize, _run_localize, "HMM localisation of the maze robot: filter, smooth, Viterbi"),
     "replay": (_setup_replay, _run_replay, "summarise a recording from the terminal (and --verify it)"),
     "view": (_setup_view, _run_view, "open a recording in the rerun viewer, or print how to"),
-    "estimate": (_setup_estimate, _run_estimate, "compare the particle filter with filterpy's Kalman filters on the cart"),
-    "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
-    "demo": (_setup_demo, _run_demo, "the main job: train Q-learning and SARSA on old_town, compare PF with "
-                                     "KF and UKF on the cart, record everything"),
-    "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
+    "worlds": (_no_options, _run_worlds, "list the maze layouts and the environments"),
 }

@@ -206,9 +206,10 @@ def run_localization(layout: str, *, slip: float, flip: float, steps: int, seed:
                          step=k)
             recorder.log("localize/belief/smoothed", rr.Image(belief_image(lay, result.gamma[k], result.cells[k])),
                          step=k)
-            recorder.scalars("localize/cell", np.array([result.cells[k], result.alpha[k].argmax(),
-                                                        result.gamma[k].argmax(), result.path[k]], dtype=float),
-                             step=k)
+        # [true cell, filtered argmax, smoothed argmax, Viterbi] per step
+        recorder.columns("localize/cell", np.column_stack([result.cells, result.alpha.argmax(axis=1),
+                                                           result.gamma.argmax(axis=1), result.path]),
+                         step=np.arange(len(result.cells)))
         for name, acc in result.accuracy().items():
             recorder.log(f"localize/accuracy/{name.split()[0]}", rr.Scalars(acc), step=len(result.cells) - 1)
         recorder.static("meta/table", rr.TextDocument(result.table(), media_type=rr.MediaType.MARKDOWN))
@@ -216,11 +217,11 @@ def run_localization(layout: str, *, slip: float, flip: float, steps: int, seed:
     return result, rrd
 
 
-def cart_run_from_recording(path: Path, seed: int | None = None):
-    """The Gaussian-scenario run of an estimate recording (readings and controls) as a CartRun."""
+def cart_run_from_recording(rec, seed: int | None = None):
+    """The Gaussian-scenario run of an estimate recording (a ``sim.recording.Recording``: its readings
+    and controls) as a CartRun."""
     from estimation.cart import CartProblem, CartRun
-    from sim.recording import read_recording
-    rec = read_recording(path)
+    path = rec.path
     prefix = "/estimation/gaussian/seed"
     seeds = sorted({int(e[len(prefix):].split("/")[0]) for e in rec.entities if e.startswith(prefix)})
     if not seeds:
@@ -244,30 +245,30 @@ def cart_run_from_recording(path: Path, seed: int | None = None):
 
 
 def run_identification(*, steps: int, samples: int, burn_in: int, seed: int, out: Path, stem: str,
-                       source: Path | None = None):
-    """MH posterior over the cart's damping and sensor σ, from a recording or a fresh recorded run."""
+                       source=None):
+    """MH posterior over the cart's damping and sensor σ, from ``source`` (a read recording) or a fresh
+    recorded run."""
     import dataclasses
 
     from estimation.cart import SCENARIOS, CartProblem
     from estimation.sysid import identify, tuned_vs_mistuned
     rrd = unique_path(out, stem, ".rrd")
     config = {"steps": steps, "samples": samples, "burn_in": burn_in, "seed": seed,
-              "source": str(source) if source else None}
+              "source": str(source.path) if source else None}
     with Recorder(rrd, kind="estimate", metadata={"kind": "identify", "seed": seed, "config": config}) as recorder:
         if source is not None:
             problem, run = cart_run_from_recording(source)
         else:
             problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], steps=steps))
             run = problem.simulate([seed])[0]
-            for k in range(len(run.truth)):
-                t = float(run.times[k])
-                recorder.scalars("estimation/identify/truth", run.truth[k].copy(), step=k, sim_time=t)
-                recorder.scalars("estimation/identify/measurement", run.measurements[k].copy(), step=k, sim_time=t)
-                recorder.scalars("estimation/identify/control", float(run.controls[k]), step=k, sim_time=t)
+            times = {"step": np.arange(len(run.truth)), "sim_time": run.times}
+            recorder.columns("estimation/identify/truth", run.truth, **times)
+            recorder.columns("estimation/identify/measurement", run.measurements, **times)
+            recorder.columns("estimation/identify/control", run.controls, **times)
         post = identify(problem, run, n_samples=samples, burn_in=burn_in, seed=seed)
-        for i, (b, s) in enumerate(zip(post.damping, post.sigma)):
-            recorder.scalars("mcmc/damping", float(b), sample=i)
-            recorder.scalars("mcmc/sigma", float(s), sample=i)
+        chain = np.arange(len(post.damping))
+        recorder.columns("mcmc/damping", post.damping, sample=chain)
+        recorder.columns("mcmc/sigma", post.sigma, sample=chain)
         comparison = tuned_vs_mistuned(problem, post, [seed + 1000 + i for i in range(5)])
         summary = post.summary()
         for name in ("damping", "sigma"):
