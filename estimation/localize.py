@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
+from tqdm import tqdm
 
 from sim.layouts import EAST, NORTH, SOUTH, WEST, Layout, left_of, load_layout, right_of
 
@@ -100,7 +101,7 @@ class Localization:
 
 
 def localize(layout: str | Layout = "labyrinth", *, slip: float = 0.2, flip: float = 0.1, steps: int = 60,
-             seed: int = 0, env: gym.Env | None = None) -> Localization:
+             seed: int = 0, env: gym.Env | None = None, progress: bool = False) -> Localization:
     """A seeded random walk of ``steps`` moves in ``Maze-v0``, then filtering, smoothing and Viterbi."""
     lay = load_layout(layout)
     if steps < 1:
@@ -110,7 +111,7 @@ def localize(layout: str | Layout = "labyrinth", *, slip: float = 0.2, flip: flo
     start = lay.free_cells[int(rng.integers(lay.n_free))]
     obs, info = env.reset(seed=seed, options={"start": start})
     cells, readings, actions = [lay.cell_index(info["cell"])], [read_symbol(obs, lay.cell_size)], []
-    for _ in range(steps):
+    for _ in tqdm(range(steps), unit="move", leave=False, disable=not progress, mininterval=0.5):
         a = int(rng.integers(1, 5))
         obs, _, _, _, info = env.step(a)  # the goal does not stop the walk: localisation ignores rewards
         actions.append(a)

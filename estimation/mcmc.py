@@ -28,6 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from tqdm import tqdm
 
 
 @dataclass
@@ -55,8 +56,12 @@ def target_acceptance(d: int) -> float:
 def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_samples: int, *,
                         proposal_scale: float | np.ndarray = 1.0, adapt: bool = False, burn_in: int = 0,
                         proposal: tuple[Callable, Callable] | None = None,
-                        seed: int | np.random.Generator | None = None) -> MCMCResult:
-    """``n_samples`` kept draws after ``burn_in`` (see the module docstring)."""
+                        seed: int | np.random.Generator | None = None, progress: bool = False) -> MCMCResult:
+    """``n_samples`` kept draws after ``burn_in`` (see the module docstring).
+
+    A log-density of NaN or +inf at a proposed point is a bug in the model, not a rejection:
+    it raises ``ValueError`` naming the iteration and the point (−inf rejects as usual).
+    ``progress`` shows a tqdm bar."""
     x = np.atleast_1d(np.asarray(x0, dtype=np.float64)).copy()
     d = x.size
     if n_samples < 1 or burn_in < 0:
@@ -75,7 +80,9 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
     out = np.empty((n_samples, d))
     lps = np.empty(n_samples)
     accepted = 0
+    bar = tqdm(total=burn_in + n_samples, unit="sample", leave=False, disable=not progress, mininterval=0.5)
     for i in range(burn_in + n_samples):
+        bar.update(1)
         if proposal is None:
             y = x + math.exp(log_s) * scale * rng.standard_normal(d)
             log_ratio_q = 0.0
@@ -84,6 +91,10 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
             y = np.atleast_1d(np.asarray(draw(x, rng), dtype=np.float64))
             log_ratio_q = log_q(x, y) - log_q(y, x)
         lp_y = float(log_density(y))
+        if math.isnan(lp_y) or lp_y == math.inf:
+            bar.close()
+            raise ValueError(f"log_density returned {lp_y} at iteration {i} (point {y.tolist()}): "
+                             "it must be finite or -inf")
         log_alpha = lp_y - lp + log_ratio_q if lp_y > -math.inf else -math.inf
         accept = math.log(rng.random()) < log_alpha
         if accept:
@@ -95,6 +106,7 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
             k = i - burn_in
             out[k], lps[k] = x, lp
             accepted += accept
+    bar.close()
     return MCMCResult(out, accepted / n_samples, float(math.exp(log_s) * scale.mean()), lps)
 
 

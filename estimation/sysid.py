@@ -79,7 +79,8 @@ class Posterior:
 
 
 def identify(problem: CartProblem, run: CartRun, *, n_samples: int = 2000, burn_in: int = 600,
-             prior_damping: float = 1.0, prior_sigma: float = 0.1, seed: int | None = None) -> Posterior:
+             prior_damping: float = 1.0, prior_sigma: float = 0.1, seed: int | None = None,
+             progress: bool = False) -> Posterior:
     """Posterior over (b, σ) from the run's readings (a Gaussian position sensor)."""
     if problem.scenario.sensor != "gaussian":
         raise ValueError(f"identify needs the Gaussian position sensor, scenario {problem.scenario.name!r} "
@@ -94,7 +95,7 @@ def identify(problem: CartProblem, run: CartRun, *, n_samples: int = 2000, burn_
 
     x0 = mu.copy()
     chain = metropolis_hastings(log_post, x0, n_samples, proposal_scale=np.array([0.2, 0.1]), adapt=True,
-                                burn_in=burn_in, seed=seed)
+                                burn_in=burn_in, seed=seed, progress=progress)
     b, s = np.exp(chain.samples).T
     return Posterior(b, s, problem.true_model.damping, problem.sensor.sigma, chain)
 

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -134,9 +135,15 @@ class TabularAgent:
                 "n_actions": self.n_actions, "hyperparameters": self.hyperparameters(), "episodes": self.episodes,
                 "env_id": env_id, "env_kwargs": env_kwargs or {}, "discretizer": discretizer,
                 "package_version": pkg, "rng_state": self.rng.bit_generator.state, "extra": self._extra_meta()}
-        with open(path, "wb") as fh:
-            np.savez(fh, meta=np.array(json.dumps(meta)), visits=self.visits, u=self._u, k=np.array(self._k),
-                     **self._tables())
+        # Written beside and then renamed: an interrupted save never leaves half a file.
+        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+        try:
+            with open(tmp, "wb") as fh:
+                np.savez(fh, meta=np.array(json.dumps(meta)), visits=self.visits, u=self._u, k=np.array(self._k),
+                         **self._tables())
+            os.replace(tmp, path)
+        finally:
+            tmp.unlink(missing_ok=True)
         return path
 
     def _extra_meta(self) -> dict:

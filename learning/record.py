@@ -1,13 +1,25 @@
-"""Recording learning runs with :class:`sim.recording.Recorder`.
+"""Recording learning runs, and reading them back: the entity paths ``learning`` owns.
 
-- :func:`episode_logger` — a ``train`` callback that logs each episode's return, length and ε/τ
-  on the ``episode`` timeline as it ends (so a run stopped early keeps its curves);
-- :func:`log_q_table` — the Q-table as a tensor (``/learning/q``);
-- :func:`log_policy_arrows` — on a maze with the cell discretiser, the greedy policy as one
-  arrow per cell (``/world/policy``; a dot where the greedy action is to stay).
+Written with a :class:`sim.recording.Recorder`:
+
+==============================  ===============================================================
+``/episodes/return``            each training episode's return, on the ``episode`` timeline
+``/episodes/length``            its length in steps
+``/episodes/<epsilon|tau>``     the exploration parameter in force (``param`` when greedy)
+``/learning/eval/return``       each greedy evaluation episode's return, ``eval_episode`` timeline
+``/learning/eval/length``       … its length, and ``/learning/eval/success`` (1 or 0)
+``/learning/q``                 the final Q-table, a static tensor (state × action)
+``/world/policy``               on a maze with the cell discretiser: the greedy move per cell
+==============================  ===============================================================
+
+The episode index is the agent's own clock (``agent.episodes``), which goes on across
+resumed runs. :func:`read_learning` reads all of it back from a
+:class:`sim.recording.Recording`.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 import rerun as rr
@@ -16,24 +28,38 @@ from sim.layouts import MOVES
 from sim.recording import Recorder
 
 from .agents import TabularAgent
+from .train import EvalResult
+
+EPISODES, EVAL, Q_TABLE, POLICY = "episodes", "learning/eval", "learning/q", "world/policy"
+#: Entities written once the run is over: an interrupted run has none of them.
+FINAL = (EVAL, Q_TABLE, POLICY)
 
 
-def episode_logger(recorder: Recorder, agent: TabularAgent, prefix: str = "episodes"):
-    """A ``callback(episode, stats)`` for :func:`learning.train` that records every episode."""
+def episode_logger(recorder: Recorder, agent: TabularAgent):
+    """A ``callback(episode, stats)`` for :func:`learning.train` that records each episode as it
+    ends (so a run stopped early keeps its curves) and keeps ``recorder.progress`` current."""
+    param = agent.policy.param or "param"
+
     def callback(_: int, stats: dict) -> None:
-        ep = agent.episodes - 1  # the agent's own clock: continues across resumed runs
-        recorder.scalars(f"{prefix}/return", stats["return"], episode=ep)
-        recorder.scalars(f"{prefix}/length", float(stats["length"]), episode=ep)
-        recorder.scalars(f"{prefix}/{agent.policy.param or 'param'}", float(stats["param"]), episode=ep)
+        ep = agent.episodes - 1
+        recorder.scalars(f"{EPISODES}/return", stats["return"], episode=ep)
+        recorder.scalars(f"{EPISODES}/length", float(stats["length"]), episode=ep)
+        recorder.scalars(f"{EPISODES}/{param}", float(stats["param"]), episode=ep)
+        recorder.progress["episodes"] = agent.episodes
     return callback
 
 
-def log_q_table(recorder: Recorder, agent: TabularAgent, **times) -> None:
+def log_evaluation(recorder: Recorder, evaluation: EvalResult) -> None:
+    """Every greedy evaluation episode: return, length and success."""
+    idx = np.arange(len(evaluation.returns))
+    recorder.columns(f"{EVAL}/return", evaluation.returns, eval_episode=idx)
+    recorder.columns(f"{EVAL}/length", evaluation.lengths, eval_episode=idx)
+    recorder.columns(f"{EVAL}/success", evaluation.successes.astype(np.float64), eval_episode=idx)
+
+
+def log_q_table(recorder: Recorder, agent: TabularAgent) -> None:
     q = np.array(agent.q, dtype=np.float64)  # a copy: the table keeps changing after this call
-    if times:
-        recorder.log("learning/q", rr.Tensor(q, dim_names=["state", "action"]), **times)
-    else:
-        recorder.static("learning/q", rr.Tensor(q, dim_names=["state", "action"]))
+    recorder.static(Q_TABLE, rr.Tensor(q, dim_names=["state", "action"]))
 
 
 def log_policy_arrows(recorder: Recorder, agent: TabularAgent, layout, headings: int = 1, z: float = 0.35) -> None:
@@ -47,5 +73,49 @@ def log_policy_arrows(recorder: Recorder, agent: TabularAgent, layout, headings:
         dr, dc = MOVES[a]
         origins.append((x - 0.2 * s * dc, y + 0.2 * s * dr, z))
         vectors.append((0.4 * s * dc, -0.4 * s * dr, 0.0))
-    recorder.static("world/policy", rr.Arrows3D(origins=np.array(origins), vectors=np.array(vectors),
-                                                colors=[(20, 160, 60)], radii=0.03))
+    recorder.static(POLICY, rr.Arrows3D(origins=np.array(origins), vectors=np.array(vectors),
+                                        colors=[(20, 160, 60)], radii=0.03))
+
+
+@dataclass
+class LearningLog:
+    """A learning run read back from its recording."""
+
+    episodes: np.ndarray  # the training episodes' indexes
+    returns: np.ndarray
+    lengths: np.ndarray
+    param_name: str | None
+    param: np.ndarray | None
+    eval_returns: np.ndarray  # empty when the run ended before evaluating
+    eval_lengths: np.ndarray
+    eval_success: np.ndarray
+    q: np.ndarray | None  # None when the run ended before writing it
+
+    @property
+    def train_steps(self) -> int:
+        return int(self.lengths.sum())
+
+    @property
+    def eval_steps(self) -> int:
+        return int(self.eval_lengths.sum())
+
+
+def read_learning(rec) -> LearningLog | None:
+    """The learning run in a :class:`sim.recording.Recording`; None when it holds none."""
+    if f"/{EPISODES}/return" not in rec.entities:
+        return None
+    ep, ret = rec.series(f"{EPISODES}/return")
+    _, length = rec.series(f"{EPISODES}/length")
+    param_name, param = None, None
+    for e in rec.entities:
+        if e.startswith(f"/{EPISODES}/") and e.rsplit("/", 1)[1] not in ("return", "length"):
+            param_name = e.rsplit("/", 1)[1]
+            param = rec.series(e)[1][:, 0]
+
+    def ev(name):
+        e = f"/{EVAL}/{name}"
+        return rec.series(e)[1][:, 0] if e in rec.entities else np.zeros(0)
+
+    q = rec.tensor(Q_TABLE) if f"/{Q_TABLE}" in rec.entities else None
+    return LearningLog(ep, ret[:, 0], length[:, 0].astype(np.int64), param_name, param, ev("return"),
+                       ev("length").astype(np.int64), ev("success").astype(bool), q)

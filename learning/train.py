@@ -50,6 +50,8 @@ class EvalResult:
     success_rate: float
     mean_length: float
     returns: np.ndarray = field(repr=False)
+    lengths: np.ndarray = field(default=None, repr=False)
+    successes: np.ndarray = field(default=None, repr=False)  # bool, one per episode
 
     def __str__(self) -> str:
         return (f"return {self.mean_return:.2f} ± {self.ci95:.2f} (95% CI), success {100 * self.success_rate:.1f}%, "
@@ -147,7 +149,7 @@ def evaluate(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | No
     rng = np.random.default_rng(seed)
     returns = np.zeros(episodes)
     lengths = np.zeros(episodes)
-    wins = 0
+    wins = np.zeros(episodes, dtype=bool)
     for ep in range(episodes):
         s, info = env.reset(seed=None if seed is None or ep else seed)
         g, t = 0.0, 0
@@ -160,11 +162,11 @@ def evaluate(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | No
                 truncated = True
             if terminated or truncated:
                 break
-        wins += success(terminated, r, info)
+        wins[ep] = success(terminated, r, info)
         returns[ep], lengths[ep] = g, t
     sd = returns.std(ddof=1) if episodes > 1 else 0.0
-    return EvalResult(float(returns.mean()), float(1.96 * sd / math.sqrt(episodes)), wins / episodes,
-                      float(lengths.mean()), returns)
+    return EvalResult(float(returns.mean()), float(1.96 * sd / math.sqrt(episodes)), float(wins.mean()),
+                      float(lengths.mean()), returns, lengths, wins)
 
 
 def train_seeds(make_env: Callable[[], gym.Env], make_agent: Callable[[int], TabularAgent], episodes: int,

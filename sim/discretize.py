@@ -138,3 +138,26 @@ def discretize(env: gym.Env, spec: dict | None) -> gym.Env:
     if kind == "cart":
         return cart_discretizer(env, **kwargs)
     raise ValueError(f"unknown discretiser type {kind!r} (known: maze_cells, box_bins, cart)")
+
+
+#: The discretiser a tabular agent gets on each of the testbed's envs when none is chosen.
+DEFAULT_DISCRETIZERS = {"testbed/Maze-v0": "maze_cells", "testbed/Cart-v0": "cart"}
+#: What each named discretiser needs of the env it wraps.
+DISCRETIZER_ENVS = {"maze_cells": ("testbed/Maze-v0",), "cart": ("testbed/Cart-v0",)}
+DISCRETIZERS = ("auto", "none", "maze_cells", "cart")
+
+
+def make_discretizer(env: gym.Env, name: str, env_id: str) -> gym.Env:
+    """Wrap ``env`` (made from ``env_id``) in the named discretiser: ``auto`` (the table
+    :data:`DEFAULT_DISCRETIZERS`, nothing for envs with discrete spaces), ``none``,
+    ``maze_cells`` or ``cart``. ``ValueError`` naming the discretiser and the env when they
+    do not fit."""
+    if name not in DISCRETIZERS:
+        raise ValueError(f"discretizer must be one of {', '.join(DISCRETIZERS)}, got {name!r}")
+    if name == "auto":
+        name = DEFAULT_DISCRETIZERS.get(env_id, "none")
+    if name == "none":
+        return env
+    if env_id not in DISCRETIZER_ENVS[name]:
+        raise ValueError(f"discretizer {name} works on {', '.join(DISCRETIZER_ENVS[name])}, not on {env_id}")
+    return MazeCells(env) if name == "maze_cells" else cart_discretizer(env)

@@ -1,8 +1,8 @@
 """The ``testbed`` command: wires ``sim``, ``learning`` and ``estimation`` together.
 
-Subcommands: ``demo``, ``learn``, ``estimate``, ``replay``, ``view``, ``worlds``,
-``localize``. Each has ``--help``. Errors print one line and exit non-zero;
-``--debug`` shows the traceback.
+``testbed COMMAND --help`` explains every option. Errors print one line and exit 2 for
+bad usage or input, 1 for a run that failed; ``--debug`` (before or after the command)
+shows the traceback instead. Ctrl-C and SIGTERM stop a run with what was recorded kept.
 """
 
 from __future__ import annotations
@@ -14,26 +14,31 @@ import threading
 from pathlib import Path
 
 from . import commands
+from .config import ConfigError
 from .errors import CliError
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--seed", type=int, default=0, help="master seed (default 0)")
-    p.add_argument("--out", type=Path, default=Path("recordings"), help="output folder (default recordings/)")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
-    p.add_argument("--config", type=Path, help="TOML file with options (command-line options win)")
-    p.add_argument("--debug", action="store_true", help="show tracebacks")
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error: ``testbed learn: error: …``, exit 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="testbed", description="Headless MuJoCo robotics testbed.")
+    parser = _Parser(prog="testbed", description="Headless MuJoCo robotics testbed: tabular RL, particle "
+                                                 "filters against Kalman filters, rerun recordings.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
-    sub = parser.add_subparsers(dest="command", required=True)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name, (setup, run, help_) in commands.COMMANDS.items():
         p = sub.add_parser(name, help=help_, description=help_)
-        _common(p)
+        if name in commands.WRITES:
+            p.add_argument("--out", type=Path, default=Path("recordings"),
+                           help="folder the recordings land in (default: recordings/)")
+        p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr")
+        p.add_argument("--debug", action="store_true", help="show tracebacks")
         setup(p)
-        p.set_defaults(run=run, subparser=p)
+        p.set_defaults(run=run)
     return parser
 
 
@@ -42,21 +47,29 @@ def _terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C, so open recording
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
     parser = build_parser()
     args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:
-        commands.apply_config(args)
         return int(args.run(args) or 0)
-    except KeyboardInterrupt:
-        print("testbed: interrupted (what was recorded so far is kept)", file=sys.stderr)
+    except KeyboardInterrupt as exc:
+        message = str(exc) or "what was recorded so far is kept"
+        print(f"testbed {args.command}: interrupted: {message}", file=sys.stderr)
         return 130
     except Exception as exc:  # one line for the user, the traceback with --debug
-        if getattr(args, "debug", False):
+        if debug:
             raise
-        code = getattr(exc, "code", 1) if isinstance(exc, CliError) else 1
-        print(f"testbed {args.command}: error: {exc}", file=sys.stderr)
+        if isinstance(exc, CliError):
+            code = exc.code
+        elif isinstance(exc, ConfigError):
+            code = 2
+        else:
+            code = 1
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"testbed {args.command}: error: {text}", file=sys.stderr)
         return code
 
 

@@ -1,0 +1,319 @@
+"""The reader: a ``.rrd`` file back as metadata, entities, timelines and Arrow tables.
+
+Recommended use::
+
+    from sim.recording import read_recording
+    rec = read_recording("recordings/learn-….rrd")
+    rec.metadata["config"], rec.status            # what was run, and how it ended
+    rec.timelines                                  # {"step": (0, 12_345), "episode": (0, 299), …}
+    df = rec.scalars("/metrics/reward").to_pandas()  # columns step, sim_time, value
+    q = rec.tensor("/learning/q")                  # the last Q-table, as a numpy array
+
+It reads with ``rerun.chunk.RrdReader`` and pyarrow alone (no viewer, no query engine):
+each chunk's record batch is kept, and an entity's rows are concatenated and sorted by
+its timeline when asked for. A file that ends inside a message (a cut copy, a killed
+writer, a full disk) is read up to the damage: :attr:`Recording.truncated` says so and
+:attr:`Recording.chunks` how many chunks were read.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import tempfile
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from .diff import ROW_ID, WALL_CLOCK, numeric_rows
+from .writer import META_JSON, META_STATUS
+
+#: Each message in an ``.rrd`` stream is a 16-byte header (kind, length) and a payload.
+MESSAGE_HEADER = 16
+_CUT = re.compile(r"start (\d+), length (\d+)\) exceeds file size")
+
+
+class RecordingError(ValueError):
+    """A file that cannot be read as a recording (missing, garbage, empty)."""
+
+
+def _key(entity: str) -> str:
+    return entity if entity.startswith("/") else "/" + entity
+
+
+@dataclass
+class Recording:
+    """What :func:`read_recording` found in a file (see the module docstring)."""
+
+    path: Path
+    complete: bool  # rerun's footer is there: the writer closed the file
+    truncated: bool  # the file ended inside a message; everything before it was read
+    chunks: int
+    damage: str | None
+    _static: dict[str, dict[str, pa.Array]] = field(repr=False)
+    _temporal: dict[str, list[pa.Table]] = field(repr=False)
+    timeline_names: set[str] = field(repr=False)
+    timelines: dict[str, tuple[float, float]] = field(default_factory=dict)
+    _tables: dict[str, pa.Table | None] = field(default_factory=dict, repr=False)
+
+    # -- what is there ----------------------------------------------------------------------------
+    @property
+    def entities(self) -> list[str]:
+        return sorted(set(self._static) | set(self._temporal))
+
+    @property
+    def metadata(self) -> dict:
+        """The run's metadata (``/meta/json``): command, config, seeds, versions, git commit."""
+        return self.json(META_JSON) or {}
+
+    @property
+    def status(self) -> dict | None:
+        """How the run ended (``/meta/status``): ``{"status": "complete" | "interrupted" | "failed", …}``;
+        None when the writer never got to say (a killed run)."""
+        return self.json(META_STATUS)
+
+    def components(self, entity: str) -> list[str]:
+        e = _key(entity)
+        comps = set(self._static.get(e, {}))
+        for t in self._temporal.get(e, []):
+            comps.update(c for c in t.column_names if c not in self.timeline_names and c != ROW_ID)
+        return sorted(comps)
+
+    # -- rows -------------------------------------------------------------------------------------
+    def static(self, entity: str) -> dict[str, pa.Array]:
+        """The entity's static components, the last value of each."""
+        return self._static.get(_key(entity), {})
+
+    def table(self, entity: str) -> pa.Table | None:
+        """All temporal rows of ``entity`` (timeline columns and components; rerun's wall-clock
+        timelines left out), sorted by its first timeline and then in logging order."""
+        e = _key(entity)
+        if e not in self._tables:
+            parts = self._temporal.get(e)
+            if not parts:
+                self._tables[e] = None
+            else:
+                t = parts[0] if len(parts) == 1 else pa.concat_tables(parts, promote_options="permissive")
+                t = t.drop_columns([c for c in WALL_CLOCK if c in t.column_names])
+                tls = _ordered(c for c in t.column_names if c in self.timeline_names)
+                t = t.select(tls + [c for c in t.column_names if c not in tls])
+                keys = [(tls[0], "ascending")] if tls else []
+                self._tables[e] = t.sort_by(keys + [(ROW_ID, "ascending")]) if keys else t
+        return self._tables[e]
+
+    def timeline_of(self, entity: str) -> str | None:
+        """The timeline an entity's rows are indexed by: ``step``, ``episode`` or ``sample`` first."""
+        t = self.table(entity)
+        if t is None:
+            return None
+        tls = _ordered(c for c in t.column_names if c in self.timeline_names)
+        return tls[0] if tls else None
+
+    def scalars(self, entity: str) -> pa.Table:
+        """A ``Scalars`` entity as a table: its timeline columns, then ``value`` (one number per
+        row) or ``value_0`` … ``value_{k-1}`` — plain float64 columns, so ``to_pandas()`` and
+        ``polars.from_arrow`` take them without copying."""
+        t = self.table(entity)
+        if t is None or "Scalars:scalars" not in t.column_names:
+            raise KeyError(f"{_key(entity)}: no Scalars in {self.path}")
+        vals = _rows(t.column("Scalars:scalars"))
+        cols = {c: t.column(c) for c in t.column_names if c in self.timeline_names}
+        if vals.shape[1] == 1:
+            cols["value"] = pa.array(vals[:, 0])
+        else:
+            cols.update({f"value_{j}": pa.array(vals[:, j]) for j in range(vals.shape[1])})
+        return pa.table(cols)
+
+    def series(self, entity: str) -> tuple[np.ndarray, np.ndarray]:
+        """``(index, values)`` of a ``Scalars`` entity: the index on its first timeline (int64;
+        seconds for ``sim_time``) and an ``(n, k)`` float64 array, NaN-padded."""
+        t = self.table(entity)
+        if t is None or "Scalars:scalars" not in t.column_names:
+            raise KeyError(f"{_key(entity)}: no Scalars in {self.path}")
+        tl = self.timeline_of(entity)
+        return _index(t.column(tl)), _rows(t.column("Scalars:scalars"))
+
+    def poses(self, entity: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(index, translation (n, 3), quaternion xyzw (n, 4))`` of a ``Transform3D`` entity."""
+        t = self.table(entity)
+        if t is None or "Transform3D:translation" not in t.column_names:
+            raise KeyError(f"{_key(entity)}: no Transform3D in {self.path}")
+        tl = self.timeline_of(entity)
+        trans = numeric_rows(t.column("Transform3D:translation")).astype(np.float64)
+        quat = numeric_rows(t.column("Transform3D:quaternion")).astype(np.float64)
+        return _index(t.column(tl)), trans, quat
+
+    def tensor(self, entity: str) -> np.ndarray:
+        """The last ``Tensor`` logged on ``entity`` (static, or latest in time) as a numpy array."""
+        col = self.static(entity).get("Tensor:data")
+        if col is None:
+            t = self.table(entity)
+            if t is None or "Tensor:data" not in t.column_names:
+                raise KeyError(f"{_key(entity)}: no Tensor in {self.path}")
+            col = t.column("Tensor:data")
+        tensor = col[len(col) - 1].values[0]  # the last row's (only) tensor: shape, names, buffer
+        buf = tensor["buffer"]  # a union over element types; its child holds the numbers, typed
+        values = buf.value.values.to_numpy(zero_copy_only=False)
+        return values.reshape(tensor["shape"].as_py())
+
+    def text(self, entity: str) -> str | None:
+        """The last text document of ``entity`` (static first)."""
+        col = self.static(entity).get("TextDocument:text")
+        if col is None:
+            t = self.table(entity)
+            if t is None or "TextDocument:text" not in t.column_names:
+                return None
+            col = t.column("TextDocument:text")
+        v = col[len(col) - 1].as_py()
+        return v[0] if isinstance(v, list) else v
+
+    def texts(self, entity: str) -> list[tuple[int, str]]:
+        """``(index, text)`` of every text row logged on a timeline."""
+        t = self.table(entity)
+        if t is None or "TextDocument:text" not in t.column_names:
+            return []
+        idx = _index(t.column(self.timeline_of(entity)))
+        docs = [d[0] if isinstance(d, list) else d for d in t.column("TextDocument:text").to_pylist()]
+        return list(zip(idx.tolist(), docs))
+
+    def json(self, entity: str):
+        text = self.text(entity)
+        if text is None:
+            return None
+        try:
+            return json.loads(text)
+        except json.JSONDecodeError:
+            raise RecordingError(f"{self.path}: {_key(entity)} is not valid JSON") from None
+
+    def steps(self) -> int:
+        """Rows on the ``step`` timeline: one more than its last index (0 when there is none)."""
+        span = self.timelines.get("step")
+        return int(span[1]) + 1 if span else 0
+
+    # -- out --------------------------------------------------------------------------------------
+    def export(self, folder: str | Path, *, csv: bool = False) -> list[Path]:
+        """Every temporal entity to ``folder/<entity path with / as __>.parquet`` (and ``.csv`` for
+        number series with ``csv=True``): Scalars as :meth:`scalars`, poses as translation and
+        quaternion columns, anything else as rerun's Arrow columns (Parquet only)."""
+        import pyarrow.csv as pcsv
+        import pyarrow.parquet as pq
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        written = []
+        for entity in self.entities:
+            t = self.table(entity)
+            if t is None:
+                continue
+            flat = True
+            if "Scalars:scalars" in t.column_names:
+                out = self.scalars(entity)
+            elif "Transform3D:translation" in t.column_names:
+                idx, trans, quat = self.poses(entity)
+                out = pa.table({self.timeline_of(entity): idx, **{k: trans[:, j] for j, k in enumerate("xyz")},
+                                **{f"q{k}": quat[:, j] for j, k in enumerate("xyzw")}})
+            else:
+                out, flat = t.drop_columns([ROW_ID]), False
+            stem = entity.strip("/").replace("/", "__")
+            pq.write_table(out, folder / f"{stem}.parquet")
+            written.append(folder / f"{stem}.parquet")
+            if csv and flat:
+                pcsv.write_csv(out, folder / f"{stem}.csv")
+                written.append(folder / f"{stem}.csv")
+        return written
+
+
+def _ordered(timelines) -> list[str]:
+    """Timelines in index order: step, episode, sample, other sequences, then sim_time."""
+    rank = {"step": 0, "episode": 1, "sample": 2, "sim_time": 9}
+    return sorted(timelines, key=lambda t: (rank.get(t, 5), t))
+
+
+def _index(col) -> np.ndarray:
+    arr = np.asarray(col.to_numpy() if hasattr(col, "to_numpy") else col)
+    if arr.dtype.kind == "m":  # durations come back as timedelta64[ns]
+        return arr.astype("int64") / 1e9
+    return arr.astype(np.int64)
+
+
+def _rows(col) -> np.ndarray:
+    """A ``Scalars:scalars`` list column as an ``(n, width)`` float64 array, NaN-padded."""
+    fast = numeric_rows(col)
+    if fast is not None:
+        return fast.astype(np.float64)
+    rows = col.to_pylist()
+    width = max((len(v) for v in rows if v is not None), default=1)
+    out = np.full((len(rows), width), np.nan)
+    for i, v in enumerate(rows):
+        if v is not None:
+            out[i, :len(v)] = v
+    return out
+
+
+def _load(path: Path) -> tuple[list, bool]:
+    """The chunks of ``path`` as (entity, is_static, timelines, record batch), and whether the footer
+    was there. ``RuntimeError`` from rerun passes through."""
+    from rerun.chunk import RrdReader
+    with warnings.catch_warnings(record=True) as caught:  # rerun warns when the footer is missing
+        warnings.simplefilter("always")
+        chunks = [(ch.entity_path, ch.is_static, tuple(ch.timeline_names), ch.to_record_batch())
+                  for ch in RrdReader(str(path)).stream()]
+    return chunks, not any("footer" in str(w.message) for w in caught)
+
+
+def read_recording(path: str | Path) -> Recording:
+    """Open a ``.rrd`` file (see the module docstring); ``RecordingError`` with one line if it cannot."""
+    path = Path(path)
+    if not path.is_file():
+        raise RecordingError(f"{path}: no such recording")
+    truncated, damage = False, None
+    try:
+        chunks, complete = _load(path)
+    except (RuntimeError, ValueError, OSError) as exc:
+        message = str(exc)
+        cut = _CUT.search(message)
+        if cut is None:
+            first = message.splitlines()[0] if message else type(exc).__name__
+            raise RecordingError(f"{path}: not a readable rerun recording: "
+                                 f"{first.replace(f'Failed to read RRD file at {path}: ', '')}") from None
+        # rerun 0.41 refuses a whole file whose last message is cut short; the bytes before that
+        # message's header are a well-formed stream, so read a copy cut there.
+        end = max(int(cut.group(1)) - MESSAGE_HEADER, 0)
+        size = path.stat().st_size
+        with tempfile.TemporaryDirectory() as tmp:
+            part = Path(tmp) / path.name
+            with open(path, "rb") as src, open(part, "wb") as dst:
+                dst.write(src.read(end))
+            try:
+                chunks, _ = _load(part)
+            except (RuntimeError, ValueError, OSError) as again:
+                raise RecordingError(f"{path}: not a readable rerun recording: truncated at byte {size}, and "
+                                     f"the part before is damaged too ({str(again).splitlines()[0]})") from None
+        complete, truncated = False, True
+        damage = f"the file ends inside a message (byte {size} of {int(cut.group(1)) + int(cut.group(2))})"
+    chunks = [c for c in chunks if not c[0].startswith("/__")]  # rerun's own properties
+    if not chunks:
+        raise RecordingError(f"{path}: the recording holds no data" + (f" ({damage})" if damage else ""))
+    static: dict[str, dict[str, pa.Array]] = {}
+    temporal: dict[str, list[pa.Table]] = {}
+    timeline_names: set[str] = set()
+    spans: dict[str, list[float]] = {}
+    for entity, is_static, tls, batch in chunks:
+        names = batch.schema.names
+        if is_static:
+            comps = static.setdefault(entity, {})
+            for c in names:
+                if c != ROW_ID:
+                    comps[c] = batch.column(c).slice(len(batch) - 1)
+            continue
+        timeline_names.update(tls)
+        table = pa.table({c: batch.column(c) for c in names})  # without rerun's field metadata
+        temporal.setdefault(entity, []).append(table)
+        for tl in tls:
+            vals = _index(batch.column(tl)) if len(batch) else None
+            if vals is not None and tl not in WALL_CLOCK:
+                spans.setdefault(tl, []).extend([float(vals.min()), float(vals.max())])
+    return Recording(path, complete, truncated, len(chunks), damage, static, temporal, timeline_names,
+                     {tl: (min(v), max(v)) for tl, v in spans.items()})

@@ -1,0 +1,28 @@
+"""The viewer layouts the testbed's recordings open with, one per kind of run."""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+
+def blueprint(kind: str) -> rrb.Blueprint:
+    """The world, the time series that matter for ``kind``, and the run's metadata."""
+    env = [rrb.TimeSeriesView(origin="/metrics", name="rewards"),
+           rrb.TimeSeriesView(origin="/actions", name="actions"),
+           rrb.TimeSeriesView(origin="/sensors", name="sensors")]
+    series = {
+        "learn": [rrb.TimeSeriesView(origin="/episodes", name="episodes"),
+                  rrb.TensorView(origin="/learning/q", name="Q-table")] + env,
+        "estimate": [rrb.TimeSeriesView(origin="/estimation", name="estimates"),
+                     rrb.Spatial2DView(origin="/particles", name="particles (x, v)")],
+        "identify": [rrb.TimeSeriesView(origin="/mcmc", name="MCMC chain"),
+                     rrb.TimeSeriesView(origin="/estimation", name="run")],
+        "localize": [rrb.Spatial2DView(origin="/localize/belief", name="beliefs"),
+                     rrb.TimeSeriesView(origin="/localize/cell", name="cells")] + env,
+    }.get(kind, env)
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Spatial3DView(origin="/world", name="world"),
+            rrb.Vertical(rrb.Tabs(*series), rrb.TextDocumentView(origin="/meta", name="run"), row_shares=[3, 1]),
+            column_shares=[3, 2]),
+        collapse_panels=True)

@@ -1,0 +1,65 @@
+"""``testbed identify``: the MCMC posterior of the cart's damping and sensor noise.
+
+From one run's readings — a fresh seeded run, or a Gaussian-scenario run of an
+``estimate`` recording (``--from``) — Metropolis-Hastings samples (damping, σ) under a
+Kalman-filter likelihood; a KF tuned from the posterior mean then filters fresh runs
+beside a mistuned one.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+
+from estimation.cart import SCENARIOS, CartProblem
+from estimation.record import log_identification, read_cart_run
+from estimation.sysid import identify, tuned_vs_mistuned
+from sim.recording import Recorder, claim_path, read_recording
+
+from .blueprints import blueprint
+from .config import ConfigError, option, to_dict
+from .reports import log_report
+
+
+@dataclass
+class IdentifyConfig:
+    """Every knob of an identification run; the only place their defaults live."""
+
+    source: str = option(None, "an estimate recording to identify from (its first gaussian-scenario run); "
+                               "none: a fresh run", kind=str, optional=True, flag="from")
+    steps: int = option(150, "steps of the fresh run", low=10)
+    samples: int = option(1500, "Metropolis-Hastings samples kept", low=10)
+    burn_in: int = option(500, "samples discarded while the proposal scale adapts", low=0)
+    seed: int = option(0, "seed of the fresh run, the chain and the comparison runs", low=0)
+
+
+def source_run(cfg: IdentifyConfig):
+    """``(problem, run)`` to identify from: read from ``cfg.source`` or simulated fresh."""
+    if cfg.source is not None:
+        try:
+            return read_cart_run(read_recording(cfg.source), "gaussian")
+        except ValueError as exc:  # RecordingError included
+            raise ConfigError(f"--from: {exc}") from None
+    problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], steps=cfg.steps))
+    return problem, problem.simulate([cfg.seed])[0]
+
+
+def run(cfg: IdentifyConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None):
+    problem, cart_run = source_run(cfg)  # a bad source fails before any file is created
+    rrd = claim_path(out, stem, ".rrd")
+    meta = {"kind": "identify", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
+    with Recorder(rrd, metadata=meta, blueprint=blueprint("identify")) as recorder:
+        post = identify(problem, cart_run, n_samples=cfg.samples, burn_in=cfg.burn_in, seed=cfg.seed,
+                        progress=progress)
+        comparison = tuned_vs_mistuned(problem, post, [cfg.seed + 1000 + i for i in range(5)])
+        log_identification(recorder, cart_run, post, comparison)
+        log_report(recorder, post.table())
+    return post, comparison, rrd
+
+
+def table(comparison: dict) -> str:
+    rows = ["| Kalman filter | damping | sigma | position RMSE on 5 fresh runs |", "|---|---:|---:|---:|"]
+    for label, r in comparison.items():
+        rows.append(f"| {label} | {r['damping']:.4g} | {r['sigma']:.4g} | {r['pos_rmse']:.4f} |")
+    return "\n".join(rows)

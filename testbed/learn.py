@@ -1,0 +1,220 @@
+"""``testbed learn``: train tabular agents on a discretised world, evaluate them greedily.
+
+Each algorithm is one run: its own recording (every env step, every episode, the final
+Q-table) and its saved agent, ``out/<stem>-<algorithm>.rrd`` and ``.npz``.
+"""
+
+from __future__ import annotations
+
+import inspect
+import tomllib
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import gymnasium as gym
+
+import sim  # noqa: F401  (registers the environments)
+from learning import (AGENTS, Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax, TabularAgent, evaluate,
+                      make_agent, train)
+from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table
+from sim.discretize import DISCRETIZERS, MazeCells, make_discretizer
+from sim.recording import Recorder, RecordRun, claim_path
+
+from .blueprints import blueprint
+from .config import ConfigError, option, to_dict
+
+POLICIES = ("greedy", "epsilon-greedy", "softmax")
+DECAYS = ("constant", "linear", "exponential")
+
+
+@dataclass
+class LearnConfig:
+    """Every knob of a tabular-learning run; the only place their defaults live."""
+
+    env: str = option("testbed/Maze-v0", "gymnasium environment id (any registered one, e.g. FrozenLake-v1)")
+    env_kwargs: dict = option({}, "the env's keyword arguments ([env_kwargs] in TOML, --kw on the command line)",
+                              cli=False)
+    discretizer: str = option("auto", "observation/action discretiser (auto: by env id)", choices=DISCRETIZERS)
+    algorithm: list = option(["q-learning"], "agents to train, comma-separated", item=str, choices=tuple(AGENTS))
+    policy: str = option("epsilon-greedy", "behaviour policy while training", choices=POLICIES)
+    epsilon: float = option(1.0, "epsilon-greedy: exploration rate at the start", low=0.0, high=1.0)
+    epsilon_end: float = option(0.05, "epsilon-greedy: exploration rate after decay-episodes", low=0.0, high=1.0)
+    tau: float = option(5.0, "softmax: temperature at the start", low=0.0, low_open=True)
+    tau_end: float = option(0.1, "softmax: temperature after decay-episodes", low=0.0, low_open=True)
+    decay: str = option("linear", "schedule of epsilon or tau over episodes", choices=DECAYS)
+    decay_episodes: int = option(150, "episodes over which epsilon or tau decays", low=1)
+    alpha: float = option(0.2, "step size", low=0.0, high=1.0, low_open=True)
+    gamma: float = option(0.95, "discount factor", low=0.0, high=1.0)
+    omega: float = option(None, "visit-count step size alpha = 1/n^omega instead of a constant alpha",
+                          kind=float, optional=True, low=0.0, high=1.0, low_open=True)
+    q_init: float = option(0.0, "initial Q-values (optimistic when high)")
+    episodes: int = option(300, "training episodes", low=1)
+    eval_episodes: int = option(50, "greedy evaluation episodes after training", low=1)
+    max_steps: int = option(None, "cut episodes off after this many steps (on top of the env's TimeLimit)",
+                            kind=int, optional=True, low=1)
+    seed: int = option(0, "master seed: training resets, agent, evaluation", low=0)
+
+    def check(self) -> None:
+        if self.env not in gym.registry:
+            import difflib
+            close = difflib.get_close_matches(self.env, list(gym.registry), n=3)
+            raise ConfigError(f"env = {self.env!r}: not a registered environment"
+                              + (f" (did you mean {', '.join(close)}?)" if close else ""))
+        check_env_kwargs(self.env, self.env_kwargs)
+
+
+def parse_kw(items: list[str] | None) -> dict:
+    """``["layout=old_town", "slip=0.2", "is_slippery=false"]`` -> a dict; each value a TOML literal
+    (``true``, ``0.2``, ``"name"``, ``[1, 2]``), a bare word a string, True/False booleans."""
+    out = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--kw {item!r}: expected KEY=VALUE")
+        text = text.strip()
+        if text.lower() in ("true", "false"):
+            value = text.lower() == "true"
+        else:
+            try:
+                value = tomllib.loads(f"v = {text}")["v"]
+            except tomllib.TOMLDecodeError:
+                value = text
+        out[key.strip()] = value
+    return out
+
+
+def check_env_kwargs(env_id: str, kwargs: dict) -> None:
+    """Each keyword must be one the env's constructor takes, of the type of its default."""
+    entry = gym.spec(env_id).entry_point
+    cls = gym.envs.registration.load_env_creator(entry) if isinstance(entry, str) else entry
+    try:
+        params = inspect.signature(cls).parameters
+    except (TypeError, ValueError):
+        return
+    if any(p.kind == p.VAR_KEYWORD for p in params.values()):
+        return
+    accepted = [n for n, p in params.items() if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    for key, value in kwargs.items():
+        if key not in accepted:
+            raise ConfigError(f"--kw {key}: {env_id} takes no keyword {key!r} (it takes: {', '.join(accepted)})")
+        default = params[key].default
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, (int, float)):
+            ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        elif isinstance(default, str):
+            ok = isinstance(value, str)
+        else:
+            ok = True
+        if not ok:
+            raise ConfigError(f"--kw {key}={value!r}: {env_id} expects {type(default).__name__} "
+                              f"like its default {default!r}")
+
+
+def make_policy(cfg: LearnConfig):
+    def schedule(start: float, end: float):
+        if cfg.decay == "constant":
+            return Constant(start)
+        if cfg.decay == "linear":
+            return Linear(start, end, cfg.decay_episodes)
+        return Exponential(start, end, 0.01 ** (1.0 / cfg.decay_episodes))  # ~1% of the gap left at the end
+
+    if cfg.policy == "greedy":
+        return Greedy()
+    if cfg.policy == "epsilon-greedy":
+        return EpsilonGreedy(schedule(cfg.epsilon, cfg.epsilon_end))
+    return Softmax(schedule(cfg.tau, cfg.tau_end))
+
+
+def build(cfg: LearnConfig, algorithm: str, recorder: Recorder | None = None) -> tuple[gym.Env, TabularAgent]:
+    """The world (recorded when a recorder is given: innermost, so it sees the raw actions) and a
+    fresh agent. ``ConfigError`` for a world a tabular agent cannot use."""
+    try:
+        env = gym.make(cfg.env, **cfg.env_kwargs)
+    except gym.error.Error as exc:
+        raise ConfigError(f"env {cfg.env!r}: {exc}") from None
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f"env {cfg.env!r} with {cfg.env_kwargs}: {exc}") from None
+    if recorder is not None:
+        env = RecordRun(env, recorder, env_id=cfg.env, env_kwargs=cfg.env_kwargs)
+    try:
+        env = make_discretizer(env, cfg.discretizer, cfg.env)
+    except ValueError as exc:
+        env.close()
+        raise ConfigError(f"--discretizer: {exc}") from None
+    n_s, n_a = getattr(env.observation_space, "n", None), getattr(env.action_space, "n", None)
+    if n_s is None or n_a is None:
+        env.close()
+        raise ConfigError(f"{cfg.env} has {env.observation_space} observations and {env.action_space} actions: "
+                          "tabular agents need Discrete ones, and no discretiser for it is known "
+                          "(--discretizer maze_cells or cart fit the testbed's own envs)")
+    agent = make_agent(algorithm, int(n_s), int(n_a), alpha=cfg.alpha, gamma=cfg.gamma, policy=make_policy(cfg),
+                       q_init=cfg.q_init, omega=cfg.omega, seed=cfg.seed)
+    return env, agent
+
+
+@dataclass
+class LearnRun:
+    config: LearnConfig
+    agent: TabularAgent
+    result: object
+    evaluation: object
+    saved: Path
+    recording: Path
+
+
+class Interrupted(KeyboardInterrupt):
+    """Ctrl-C or SIGTERM during a run, after what could be kept was saved; the message says what."""
+
+
+def run(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None,
+        record_seeds: int | None = None) -> list[LearnRun]:
+    """Train and evaluate every algorithm of ``cfg``, each recorded to ``out/<stem>-<algorithm>.rrd``.
+    Every world and agent is built once before any file is created."""
+    for algo in cfg.algorithm:
+        env, _ = build(cfg, algo)
+        env.close()
+    return [run_one(replace(cfg, algorithm=[algo]), out=out, stem=f"{stem}-{algo}", progress=progress,
+                    metadata=metadata) for algo in cfg.algorithm]
+
+
+def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None) -> LearnRun:
+    """One algorithm (``cfg.algorithm[0]``): train, evaluate, save the agent beside the recording."""
+    algo = cfg.algorithm[0]
+    rrd = claim_path(out, stem, ".rrd", also=(".npz",))
+    npz = rrd.with_suffix(".npz")
+    meta = {"kind": "learn", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
+    with Recorder(rrd, metadata=meta, blueprint=blueprint("learn")) as recorder:
+        env, agent = build(cfg, algo, recorder)
+        recorder.progress.update(phase="training", episodes=0)
+        try:
+            result = train(env, agent, cfg.episodes, seed=cfg.seed, max_steps=cfg.max_steps,
+                           callback=episode_logger(recorder, agent), progress=progress)
+            recorder.progress["phase"] = "evaluation"
+            evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps)
+        except KeyboardInterrupt:
+            agent.save(npz, env_id=cfg.env, env_kwargs=cfg.env_kwargs, discretizer=getattr(env, "discretizer_spec", None))
+            raise Interrupted(f"{algo} interrupted at episode {agent.episodes} ({recorder.progress['phase']}); "
+                              f"kept the recording {rrd} and the agent trained so far, {npz}") from None
+        recorder.progress["phase"] = "done"
+        log_evaluation(recorder, evaluation)
+        log_q_table(recorder, agent)
+        if isinstance(env, MazeCells):
+            log_policy_arrows(recorder, agent, env.layout, env.headings)
+        saved = agent.save(npz, env_id=cfg.env, env_kwargs=cfg.env_kwargs,
+                           discretizer=getattr(env, "discretizer_spec", None))
+        env.close()
+    return LearnRun(cfg, agent, result, evaluation, saved, rrd)
+
+
+def table(runs: list[LearnRun]) -> str:
+    """A markdown table of the final greedy evaluations."""
+    rows = ["| algorithm | env | episodes | train steps | eval return (95% CI) | success | length |",
+            "|---|---|---:|---:|---:|---:|---:|"]
+    for r in runs:
+        e = r.evaluation
+        kw = ",".join(f"{k}={v}" for k, v in r.config.env_kwargs.items())
+        rows.append(f"| {r.config.algorithm[0]} | {r.config.env}{' ' + kw if kw else ''} | {r.config.episodes} | "
+                    f"{r.result.steps} | {e.mean_return:.2f} ± {e.ci95:.2f} | {100 * e.success_rate:.0f}% | "
+                    f"{e.mean_length:.1f} |")
+    return "\n".join(rows)

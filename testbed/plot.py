@@ -1,0 +1,133 @@
+"""``testbed plot``: a PNG of what a run is about, drawn from its recording alone.
+
+- learn: the training return per episode (a rolling mean; with several recordings, their
+  mean and 95% band across them), and each recording's greedy success rate;
+- estimate: each scenario's position error over time per filter with its ±2σ band (the
+  first recorded seed);
+- localize: the share of steps so far on which each method picked the true cell;
+- identify: the MCMC chains of damping and σ.
+
+matplotlib is the ``plot`` extra (``pip install ".[plot]"``), drawn with the Agg backend:
+no screen needed.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from estimation.record import read_estimates, read_identification, read_localization, recorded_runs
+from learning.record import read_learning
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError:
+        raise RuntimeError("testbed plot needs matplotlib: pip install \".[plot]\"") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def rolling(x: np.ndarray, window: int) -> np.ndarray:
+    """Mean of the last ``window`` values at each point (fewer at the start)."""
+    c = np.cumsum(np.insert(np.asarray(x, dtype=float), 0, 0.0))
+    n = np.arange(1, len(x) + 1)
+    lo = np.maximum(n - window, 0)
+    return (c[n] - c[lo]) / (n - lo)
+
+
+def _learn(plt, recs, window: int):
+    logs = [(r, read_learning(r)) for r in recs]
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [3, 1]})
+    curves = [rolling(log.returns, window) for _, log in logs]
+    n = min(len(c) for c in curves)
+    if len(curves) > 1:
+        R = np.stack([c[:n] for c in curves])
+        mean, half = R.mean(axis=0), 1.96 * R.std(axis=0, ddof=1) / math.sqrt(len(R))
+        ax.plot(mean, color="C0", label=f"mean of {len(R)} runs")
+        ax.fill_between(np.arange(n), mean - half, mean + half, color="C0", alpha=0.25, label="95% band")
+    else:
+        ax.plot(logs[0][1].returns, color="C0", alpha=0.25, label="per episode")
+        ax.plot(curves[0], color="C0", label=f"rolling mean ({window})")
+    ax.set(xlabel="training episode", ylabel="return", title="learning curve")
+    ax.legend()
+    names = [f"{(r.metadata.get('config', {}).get('algorithm') or ['?'])[0]}\nseed {r.metadata.get('seed')}"
+             for r, _ in logs]
+    rates = [100 * log.eval_success.mean() if len(log.eval_success) else 0.0 for _, log in logs]
+    ax2.bar(range(len(rates)), rates, color="C2")
+    ax2.set_xticks(range(len(rates)), names, fontsize=7)
+    ax2.set(ylim=(0, 105), ylabel="greedy success %", title="evaluation")
+    return fig
+
+
+def _estimate(plt, rec):
+    runs = {s: seeds for s, seeds in recorded_runs(rec).items() if s != "identify"}
+    fig, axes = plt.subplots(len(runs), 1, figsize=(10, 2.6 * len(runs)), squeeze=False, sharex=True)
+    for ax, (scenario, seeds) in zip(axes[:, 0], runs.items()):
+        seed = seeds[0]
+        _, truth = rec.series(f"estimation/{scenario}/seed{seed}/truth")
+        for j, (name, bands) in enumerate(sorted(read_estimates(rec, scenario, seed).items())):
+            b = bands["position"]
+            err = b[:, 1] - truth[:, 0]
+            ax.plot(err, color=f"C{j}", label=name)
+            ax.fill_between(np.arange(len(err)), b[:, 0] - truth[:, 0], b[:, 2] - truth[:, 0], color=f"C{j}",
+                            alpha=0.15)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set(ylabel="position error (m)", title=f"{scenario}, seed {seed}: estimate − truth, ±2σ")
+        ax.legend(fontsize=7, ncol=4)
+    axes[-1, 0].set_xlabel("step")
+    return fig
+
+
+def _localize(plt, rec):
+    cells = read_localization(rec)["cells"]
+    fig, ax = plt.subplots(figsize=(8, 4))
+    k = np.arange(1, len(cells) + 1)
+    for j, name in enumerate(("filtered (forward)", "smoothed (forward-backward)", "Viterbi path"), start=1):
+        ax.plot(np.cumsum(cells[:, j] == cells[:, 0]) / k, label=name)
+    ax.set(xlabel="step", ylabel="share of steps on the true cell", ylim=(0, 1.05), title="grid localisation")
+    ax.legend()
+    return fig
+
+
+def _identify(plt, rec):
+    ident = read_identification(rec)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
+    for ax, name in zip(axes, ("damping", "sigma")):
+        ax.plot(ident[name], lw=0.6)
+        if name in ident["summary"]:
+            ax.axhline(ident["summary"][name][3], color="k", ls="--", label="true")
+            ax.legend()
+        ax.set(xlabel="sample", title=f"{name} chain")
+    return fig
+
+
+def plot(recs: list, out: Path, *, window: int = 20) -> Path:
+    """Draw ``recs`` (recordings of one kind) to ``out`` (PNG)."""
+    plt = _pyplot()
+    kinds = {r.metadata.get("kind") for r in recs}
+    if len(kinds) > 1:
+        raise ValueError(f"plot recordings of one kind at a time, got {', '.join(map(str, sorted(kinds, key=str)))}")
+    kind = kinds.pop()
+    if kind == "learn" and all(read_learning(r) is not None for r in recs):
+        fig = _learn(plt, recs, window)
+    elif len(recs) > 1:
+        raise ValueError(f"several recordings make one plot for learn runs only; this is {kind}")
+    elif kind == "estimate" and recorded_runs(recs[0]):
+        fig = _estimate(plt, recs[0])
+    elif kind == "localize" and read_localization(recs[0]) is not None:
+        fig = _localize(plt, recs[0])
+    elif kind == "identify" and read_identification(recs[0]) is not None:
+        fig = _identify(plt, recs[0])
+    else:
+        raise ValueError(f"{recs[0].path}: nothing to plot (kind {kind!r}, or the run ended before recording it)")
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
