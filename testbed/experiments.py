@@ -3,7 +3,8 @@
 Every experiment module (:mod:`testbed.learn`, :mod:`testbed.estimate`,
 :mod:`testbed.localize`, :mod:`testbed.identify`) has a config dataclass, the only source
 of its defaults and options, and ``run(cfg, *, out, stem, progress, metadata)``, which
-records to ``out/<stem>….rrd``. ``--verify`` re-runs a recording through this table.
+records to ``out/<stem>….rrd``. ``--verify`` re-runs a recording through this table; the
+third entry, where there is one, shortens the config of a run recorded only in part.
 """
 
 from __future__ import annotations
@@ -11,8 +12,8 @@ from __future__ import annotations
 from . import estimate, identify, learn, localize
 
 EXPERIMENTS = {
-    "learn": (learn.LearnConfig, learn.run),
-    "estimate": (estimate.EstimateConfig, estimate.run),
-    "localize": (localize.LocalizeConfig, localize.run),
-    "identify": (identify.IdentifyConfig, identify.run),
+    "learn": (learn.LearnConfig, learn.run, learn.prefix_config),
+    "estimate": (estimate.EstimateConfig, estimate.run, None),
+    "localize": (localize.LocalizeConfig, localize.run, None),
+    "identify": (identify.IdentifyConfig, identify.run, None),
 }

@@ -16,7 +16,7 @@ import gymnasium as gym
 import sim  # noqa: F401  (registers the environments)
 from learning import (AGENTS, Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax, TabularAgent, evaluate,
                       make_agent, train)
-from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table
+from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table, read_learning
 from sim.discretize import DISCRETIZERS, MazeCells, make_discretizer
 from sim.recording import Recorder, RecordRun, claim_path
 
@@ -193,6 +193,9 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
             recorder.progress["phase"] = "evaluation"
             evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps)
         except KeyboardInterrupt:
+            # the agent's own count: an interrupt between an episode's end and its callback leaves the
+            # recorded curve one episode short of it
+            recorder.progress["episodes"] = agent.episodes
             agent.save(npz, env_id=cfg.env, env_kwargs=cfg.env_kwargs, discretizer=getattr(env, "discretizer_spec", None))
             raise Interrupted(f"{algo} interrupted at episode {agent.episodes} ({recorder.progress['phase']}); "
                               f"kept the recording {rrd} and the agent trained so far, {npz}") from None
@@ -205,6 +208,16 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
                            discretizer=getattr(env, "discretizer_spec", None))
         env.close()
     return LearnRun(cfg, agent, result, evaluation, saved, rrd)
+
+
+def prefix_config(cfg: LearnConfig, rec) -> LearnConfig:
+    """For a recording that holds only the start of its run (interrupted, cut, killed): the same
+    run, trained only as far as the recording goes (the episode in progress included), so that
+    ``--verify`` does not re-train what is not there to compare."""
+    log = read_learning(rec)
+    if log is None or len(log.eval_returns):
+        return cfg
+    return replace(cfg, episodes=min(cfg.episodes, len(log.returns) + 1))
 
 
 def table(runs: list[LearnRun]) -> str:

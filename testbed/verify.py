@@ -75,7 +75,7 @@ def verify(rec: Recording, mode: str = "full") -> Verdict:
     if kind not in EXPERIMENTS:
         return Verdict("cannot", mode, f"the recording names no testbed experiment (kind {kind!r}); "
                                        "try --mode actions for an environment run")
-    cls, run = EXPERIMENTS[kind]
+    cls, run, shorten = EXPERIMENTS[kind]
     try:
         cfg = from_dict(cls, rec.metadata.get("config", {}), source=f"{rec.path}: recorded config")
     except ConfigError as exc:
@@ -84,11 +84,13 @@ def verify(rec: Recording, mode: str = "full") -> Verdict:
     if source is not None and not Path(source).is_file():
         return Verdict("cannot", mode, f"the run read {source}, which is not there any more")
     extra = {k: v for k, v in rec.metadata.items() if k not in (*VOLATILE, "kind", "seed", "config")}
+    partial = _partial(rec)
+    if partial and shorten is not None:
+        cfg = shorten(cfg, rec)  # the re-run's own config then differs: the metadata is not compared
     with tempfile.TemporaryDirectory(prefix="testbed-verify-") as tmp:
         run(cfg, out=Path(tmp), stem="verify", metadata=extra)
         again = read_recording(next(Path(tmp).glob("*.rrd")))
-        partial = _partial(rec)
-        ignore = (f"/{REPORT}",) + (("/meta/status",) if partial else ())
+        ignore = (f"/{REPORT}",) + (("/meta/status", "/meta/json") if partial else ())
         diffs = diff(rec, again, ignore=ignore, prefix=partial is not None)
         rows = sum(t.num_rows for e in rec.entities if (t := rec.table(e)) is not None)
     what = f"re-ran {kind} from the recorded config and seeds"

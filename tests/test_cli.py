@@ -1,7 +1,23 @@
+"""The testbed command end to end: subcommands, configs, errors, concurrency, interruption, plots."""
+
+import os
+import signal
 import subprocess
 import sys
+import time
+from pathlib import Path
 
+import numpy as np
+import pytest
+
+from learning import load_agent
+from sim.recording import read_recording
 from testbed.cli import main
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "testbed.cli", *map(str, args)], capture_output=True, text=True,
+                          timeout=300, **kw)
 
 
 def test_worlds_lists_layouts_and_envs(capsys):
@@ -10,22 +26,13 @@ def test_worlds_lists_layouts_and_envs(capsys):
     assert "old_town" in out and "testbed/Maze-v0" in out and "random:RxC:SEED" in out
 
 
-def test_bad_config_is_one_line_and_nonzero(tmp_path, capsys):
-    cfg = tmp_path / "c.toml"
-    cfg.write_text("nonsense = [\n")
-    assert main(["worlds", "--config", str(cfg)]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "c.toml" in err[0]
-
-
 def test_console_script_help():
     out = subprocess.run([sys.executable, "-m", "testbed.cli", "--help"], capture_output=True, text=True)
-    assert out.returncode == 0 and "demo" in out.stdout
+    assert out.returncode == 0 and "demo" in out.stdout and "diff" in out.stdout and "plot" in out.stdout
 
 
 def test_installed_console_script_runs():
     from importlib.metadata import entry_points
-    from pathlib import Path
     scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
     assert scripts.get("testbed") == "testbed.cli:main"
     exe = Path(sys.executable).with_name("testbed")
@@ -34,8 +41,243 @@ def test_installed_console_script_runs():
     assert out.returncode == 0 and "testbed/LostTraveller-v0" in out.stdout
 
 
-def test_unknown_subcommand_and_bad_option_exit_nonzero():
-    out = subprocess.run([sys.executable, "-m", "testbed.cli", "fly"], capture_output=True, text=True)
-    assert out.returncode == 2 and "invalid choice" in out.stderr
-    out = subprocess.run([sys.executable, "-m", "testbed.cli", "learn", "--alpha", "lots"], capture_output=True, text=True)
-    assert out.returncode == 2 and "--alpha" in out.stderr
+def test_unknown_subcommand_and_bad_option_exit_2_in_one_line():
+    for args in (["fly"], ["learn", "--alpha", "lots"]):
+        out = _cli(*args)
+        assert out.returncode == 2 and len(out.stderr.strip().splitlines()) == 1, out.stderr
+    assert "invalid choice" in _cli("fly").stderr and "--alpha" in _cli("learn", "--alpha", "lots").stderr
+
+
+@pytest.mark.parametrize("cmd", ["demo", "learn", "estimate", "localize", "identify"])
+def test_every_run_subcommand_explains_its_options(cmd):
+    out = _cli(cmd, "--help")
+    assert out.returncode == 0 and "--out" in out.stdout and "--seed" in out.stdout
+    assert "default" in out.stdout
+
+
+def test_learn_help_shows_every_default():
+    out = _cli("learn", "--help").stdout
+    for flag, default in (("--alpha", "0.2"), ("--gamma", "0.95"), ("--episodes", "300"), ("--epsilon-end", "0.05"),
+                          ("--algorithm", "q-learning"), ("--max-steps", "None")):
+        assert flag in out and f"default: {default}" in out
+
+
+def test_cli_replay_errors_are_one_line_exit_2(tmp_path):
+    garbage = tmp_path / "g.rrd"
+    garbage.write_bytes(b"\x00garbage" * 100)
+    for target in (garbage, tmp_path / "missing.rrd"):
+        out = _cli("replay", target)
+        assert out.returncode == 2
+        assert len(out.stderr.strip().splitlines()) == 1 and "Traceback" not in out.stderr
+    for args in (("replay", garbage, "--debug"), ("--debug", "replay", garbage)):
+        out = _cli(*args)
+        assert out.returncode != 0 and "Traceback" in out.stderr
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory):
+    out = tmp_path_factory.mktemp("learn")
+    res = _cli("learn", "--kw", "layout=grid3x3", "--kw", "slip=0.2", "--episodes", "40", "--eval-episodes", "10",
+               "--quiet", "--algorithm", "q-learning,sarsa", "--out", out)
+    assert res.returncode == 0, res.stderr
+    return out, res
+
+
+def test_learn_replay_verify_view(learned):
+    out, res = learned
+    assert "| q-learning |" in res.stdout and "| sarsa |" in res.stdout
+    rrds = sorted(out.glob("learn-*.rrd"))
+    assert len(rrds) == 2 and all(p.with_suffix(".npz").exists() for p in rrds)
+    rep = _cli("replay", rrds[0], "--verify")
+    assert rep.returncode == 0 and "verify: OK (full mode)" in rep.stdout, rep.stdout + rep.stderr
+    assert "episodes: 40 training" in rep.stdout and "10 evaluation" in rep.stdout and "status: complete" in rep.stdout
+    rep = _cli("replay", rrds[0], "--verify", "--mode", "actions")
+    assert rep.returncode == 0 and "verify: OK (actions mode)" in rep.stdout
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    view = _cli("view", rrds[0], env=env)
+    assert view.returncode == 0 and f"rerun --web-viewer {rrds[0]}" in view.stdout
+
+
+def test_summary_step_counts_agree_with_the_recording(learned):
+    out, _ = learned
+    rrd = sorted(out.glob("learn-*.rrd"))[0]
+    rec = read_recording(rrd)
+    text = _cli("replay", rrd).stdout
+    _, lengths = rec.series("/episodes/length")
+    _, eval_lengths = rec.series("/learning/eval/length")
+    steps = len(rec.series("/actions")[0])
+    assert steps == lengths.sum() + eval_lengths.sum() and rec.timelines["step"][1] == steps  # poses run one past
+    assert f"episodes: 40 training ({int(lengths.sum())} steps), 10 evaluation ({int(eval_lengths.sum())} steps)" \
+        f"; env steps recorded: {steps}" in text
+
+
+def test_diff_plot_and_export(learned, tmp_path):
+    out, _ = learned
+    a, b = sorted(out.glob("learn-*.rrd"))
+    same = _cli("diff", a, a)
+    assert same.returncode == 0 and same.stdout.startswith("same")
+    other = _cli("diff", a, b)
+    assert other.returncode == 1 and "different" in other.stdout and "/learning/q" in other.stdout
+    png = tmp_path / "curves.png"
+    plot = _cli("plot", a, b, "-o", png)
+    assert plot.returncode == 0 and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    exp = _cli("replay", a, "--export", tmp_path / "x", "--csv")
+    assert exp.returncode == 0 and (tmp_path / "x" / "episodes__return.csv").exists()
+    assert (tmp_path / "x" / "physics__qpos.parquet").exists()
+
+
+def test_eight_concurrent_runs_get_eight_files(tmp_path):
+    procs = [subprocess.Popen([sys.executable, "-m", "testbed.cli", "learn", "--env", "FrozenLake-v1", "--episodes", "30",
+                               "--eval-episodes", "2", "--seed", str(i), "--quiet", "--out", str(tmp_path)],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE) for i in range(8)]
+    for p in procs:
+        assert p.wait(timeout=300) == 0, p.stderr.read().decode()
+    rrds = sorted(tmp_path.glob("*.rrd"))
+    npzs = sorted(tmp_path.glob("*.npz"))
+    assert len(rrds) == 8 and len(npzs) == 8
+    seeds = sorted(read_recording(r).metadata["seed"] for r in rrds)
+    assert seeds == list(range(8))  # every file whole and its own
+    for r in rrds:
+        assert load_agent(r.with_suffix(".npz")).episodes == 30
+
+
+@pytest.mark.parametrize("args", [
+    ["learn", "--kw", "nonsense=1"],
+    ["learn", "--kw", "reward_move=x"],
+    ["learn", "--env", "CartPole-v1"],
+    ["learn", "--env", "testbed/Cart-v0", "--discretizer", "maze_cells"],
+    ["learn", "--gamma", "1.5"],
+    ["learn", "--algorithm", ","],
+    ["estimate", "--filters", "kf", "--scenarios", "range"],
+    ["estimate", "--particles", "1"],
+    ["localize", "--layout", "random:200x200:1"],
+    ["identify", "--from", "nope.rrd"],
+])
+def test_rejected_input_leaves_nothing_behind(tmp_path, args):
+    out = tmp_path / "out"
+    res = _cli(*args, "--quiet", "--out", out)
+    assert res.returncode == 2, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and res.stdout == ""
+    assert not out.exists() or list(out.iterdir()) == []
+
+
+def _start_learn(tmp_path, *extra):
+    return subprocess.Popen([sys.executable, "-m", "testbed.cli", "learn", "--episodes", "100000", "--quiet",
+                             "--out", str(tmp_path), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _wait_for(tmp_path, size=150_000, timeout=60.0) -> Path:
+    t0 = time.time()
+    while time.time() - t0 < timeout:
+        files = list(tmp_path.glob("learn-*.rrd"))
+        if files and files[0].stat().st_size > size:
+            return files[0]
+        time.sleep(0.2)
+    raise AssertionError("the recording did not grow")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_learn_keeps_recording_and_agent(tmp_path, sig):
+    proc = _start_learn(tmp_path)
+    try:
+        rrd = _wait_for(tmp_path)
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    err = proc.stderr.read().decode()
+    assert proc.returncode == 130 and "interrupted at episode" in err and str(rrd.with_suffix(".npz")) in err
+    rec = read_recording(rrd)
+    assert rec.complete and rec.status["status"] == "interrupted"
+    agent = load_agent(rrd.with_suffix(".npz"))
+    assert agent.episodes == rec.status["episodes"] > 0 and np.abs(agent.q).sum() > 0
+    assert len(rec.series("/episodes/return")[0]) in (agent.episodes - 1, agent.episodes)
+    rep = _cli("replay", rrd)
+    assert rep.returncode == 0 and f"status: interrupted at episode {agent.episodes}" in rep.stdout
+
+
+def test_killed_learn_leaves_a_readable_recording(tmp_path):
+    proc = _start_learn(tmp_path)
+    try:
+        rrd = _wait_for(tmp_path)
+        proc.kill()
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    rec = read_recording(rrd)
+    assert not rec.complete and rec.status is None and len(rec.series("/actions")[0]) > 100
+    rep = _cli("replay", rrd, "--verify")
+    assert rep.returncode == 0 and "status: unknown" in rep.stdout and "verify: OK" in rep.stdout, rep.stdout
+
+
+def test_a_cut_copy_is_replayed_and_viewed_with_a_warning(learned, tmp_path):
+    out, _ = learned
+    rrd = sorted(out.glob("learn-*.rrd"))[0]
+    data = rrd.read_bytes()
+    cut = tmp_path / "cut.rrd"
+    for fraction in (0.41, 0.52, 0.63):
+        cut.write_bytes(data[: int(len(data) * fraction)])
+        if read_recording(cut).truncated:
+            break
+    rep = _cli("replay", cut)
+    assert rep.returncode == 0 and "truncated:" in rep.stderr and "chunks read, last step" in rep.stderr
+    assert _cli("view", cut).returncode == 0
+    ver = _cli("replay", cut, "--verify")
+    assert ver.returncode == 0 and "only the part that is there" in ver.stdout, ver.stdout
+
+
+def test_estimate_localize_identify_end_to_end(tmp_path):
+    est = _cli("estimate", "--scenarios", "gaussian,range", "--filters", "kf,ukf,pf", "--particles", "300",
+               "--seeds", "3", "--steps", "40", "--quiet", "--format", "json", "--out", tmp_path)
+    assert est.returncode == 0, est.stderr
+    assert "| range | PF | 300 |" in est.stdout and "| range | KF" not in est.stdout
+    rrd = next(tmp_path.glob("estimate-*.rrd"))
+    assert rrd.with_suffix(".json").exists()
+    rep = _cli("replay", rrd, "--verify")
+    assert rep.returncode == 0 and "gaussian: seeds 0…2 recorded (3 of 3)" in rep.stdout and "verify: OK" in rep.stdout
+    assert _cli("plot", rrd, "-o", tmp_path / "e.png").returncode == 0
+    ident = _cli("identify", "--from", rrd, "--samples", "200", "--burn-in", "100", "--quiet", "--out", tmp_path)
+    assert ident.returncode == 0, ident.stderr
+    assert "| damping (N s/m) | 1 |" in ident.stdout and "| mistuned |" in ident.stdout
+    irrd = next(tmp_path.glob("identify-*.rrd"))
+    assert _cli("replay", irrd, "--verify").returncode == 0
+    assert _cli("plot", irrd, "-o", tmp_path / "i.png").returncode == 0
+    loc = _cli("localize", "--steps", "20", "--layout", "grid3x3", "--quiet", "--out", tmp_path)
+    assert loc.returncode == 0 and "| forward (filtering) |" in loc.stdout
+    lrrd = next(tmp_path.glob("localize-*.rrd"))
+    assert _cli("replay", lrrd, "--verify").returncode == 0
+    assert _cli("plot", lrrd, "-o", tmp_path / "l.png").returncode == 0
+    os.remove(rrd)
+    gone = _cli("replay", irrd, "--verify")
+    assert gone.returncode == 3 and "cannot verify" in gone.stdout
+
+
+def test_demo_end_to_end(tmp_path):
+    out = _cli("demo", "--quiet", "--out", tmp_path)
+    assert out.returncode == 0, out.stderr
+    assert "| q-learning | testbed/Maze-v0" in out.stdout and "| sarsa |" in out.stdout
+    assert "| range | PF | 1000 |" in out.stdout and "| gaussian | KF |" in out.stdout
+    assert "100%" in out.stdout
+    assert len(list(tmp_path.glob("demo-*.rrd"))) == 3
+
+
+def test_learn_from_a_toml_config(tmp_path):
+    cfg = tmp_path / "run.toml"
+    cfg.write_text('env = "testbed/LostTraveller-v0"\nalgorithm = "expected-sarsa"\nepisodes = 80\ngamma = 0.5\n'
+                   'policy = "softmax"\ntau = 5.0\ntau_end = 0.5\n[env_kwargs]\nreward_stay = -2.0\n')
+    # typed on the command line, the default value 0.95 still wins over the file's 0.5
+    out = _cli("learn", "--config", cfg, "--quiet", "--out", tmp_path, "--gamma", "0.95")
+    assert out.returncode == 0, out.stderr
+    assert "| expected-sarsa | testbed/LostTraveller-v0 reward_stay=-2.0 | 80 |" in out.stdout
+    rec = read_recording(next(tmp_path.glob("learn-*.rrd")))
+    assert rec.metadata["config"]["gamma"] == 0.95 and rec.metadata["config"]["policy"] == "softmax"
+    assert "/episodes/tau" in rec.entities
+    assert rec.json("meta/env")["env_kwargs"] == {"reward_stay": -2.0}
+    for text, message in (("alhpa = 0.1\n", "unknown key 'alhpa'"), ('episodes = "abc"\n', "expected an integer"),
+                          ("nonsense = [\n", "bad.toml")):
+        bad = tmp_path / "bad.toml"
+        bad.write_text(text)
+        res = _cli("learn", "--config", bad, "--quiet", "--out", tmp_path / "none")
+        assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1
