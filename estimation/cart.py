@@ -53,7 +53,7 @@ def cart_mass_damping(model: mujoco.MjModel) -> tuple[float, float]:
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     M = np.zeros((model.nv, model.nv))
-    mujoco.mj_fullM(model, data, M)  # d.qM is gone in MuJoCo 4 (NOTES.md)
+    mujoco.mj_fullM(model, data, M)  # MuJoCo 4 has no d.qM: mj_fullM fills the dense mass matrix
     return float(M[0, 0]), float(model.dof_damping[0])
 
 

@@ -84,15 +84,19 @@ def _emissions(B: np.ndarray, obs: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(B.T)[obs]  # (T, K): P(obs_t | state), one row gather
 
 
+def _impossible(t: int) -> ValueError:
+    return ValueError(f"obs is impossible under the model (P(obs) = 0): obs[{t}] cannot follow obs[:{t}]"
+                      if t else "obs is impossible under the model (P(obs) = 0): obs[0] has probability 0")
+
+
 def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
-    """Unnormalised-per-row forward messages and log P(obs) (−inf if impossible)."""
+    """Unnormalised-per-row forward messages and log P(obs); ``ValueError`` if obs is impossible."""
     T, K = Bo.shape
     u = np.empty((T, K))
     np.multiply(pi, Bo[0], out=u[0])
     s = u[0].sum()
     if s <= 0.0:
-        u[:] = np.nan
-        return u, -math.inf
+        raise _impossible(0)
     u[0] /= s
     loglik = math.log(s)
     varying = A.ndim == 3
@@ -113,8 +117,7 @@ def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
                 mul(u[k], Bo[k], out=u[k])
                 s = u[k].sum()
                 if s <= 0.0:  # this observation is impossible under the model
-                    u[k:] = np.nan
-                    return u, -math.inf
+                    raise _impossible(k)
                 u[k] /= s
                 loglik += math.log(s)
         t = end
@@ -124,12 +127,12 @@ def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
 def forward(pi, A, B, obs) -> tuple[np.ndarray, float]:
     """Scaled forward pass: ``alpha[t]`` = P(state_t | obs_0..t) and ``loglik`` = log P(obs).
 
-    An observation impossible under the model gives ``loglik = -inf`` and NaN rows from there on.
+    An observation sequence impossible under the model (P(obs) = 0) raises ``ValueError``
+    naming the first step that cannot happen.
     """
     pi, A, B, obs = check_hmm(pi, A, B, obs)
     u, loglik = _forward_rows(pi, A, _emissions(B, obs))
-    with np.errstate(invalid="ignore"):
-        u /= u.sum(axis=1, keepdims=True)  # in place: the rows become the filtered distributions
+    u /= u.sum(axis=1, keepdims=True)  # in place: the rows become the filtered distributions
     return u, loglik
 
 
@@ -154,15 +157,18 @@ def _backward_rows(A, Bo) -> np.ndarray:
                 mul(Bo[k + 1], beta[k + 1], out=tmp)
                 dot(A[k] if varying else A, tmp, out=beta[k])
                 m = beta[k].max()
-                if m > 0:
-                    beta[k] /= m
+                if m <= 0:  # no state at k leads to what follows
+                    raise ValueError(f"obs is impossible under the model (P(obs) = 0): obs[{k + 1}:] cannot "
+                                     f"follow any state at step {k}")
+                beta[k] /= m
         t = end
     return beta
 
 
 def backward(A, B, obs) -> np.ndarray:
     """Backward messages: ``beta[t, i]`` ∝ P(obs_t+1..T−1 | state_t = i); each row rescaled
-    (the scale cancels in every posterior)."""
+    (the scale cancels in every posterior). ``ValueError`` when what follows some step is
+    impossible from every state."""
     K = np.asarray(B).shape[0]
     _, A, B, obs = check_hmm(np.full(K, 1.0 / K), A, B, obs)
     return _backward_rows(A, _emissions(B, obs))
@@ -177,8 +183,6 @@ def forward_backward(pi, A, B, obs, *, pairwise: bool = False):
     pi, A, B, obs = check_hmm(pi, A, B, obs)
     Bo = _emissions(B, obs)
     u, loglik = _forward_rows(pi, A, Bo)
-    if loglik == -math.inf:
-        raise ValueError("obs is impossible under the model (P(obs) = 0): no posterior exists")
     alpha = u
     alpha /= u.sum(axis=1, keepdims=True)
     beta = _backward_rows(A, Bo)

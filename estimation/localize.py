@@ -87,12 +87,17 @@ class Localization:
     loglik: float
 
     def accuracy(self, skip: int = 0) -> dict[str, float]:
+        """Share of the steps after the first ``skip`` on which each method picks the true cell."""
+        if not 0 <= skip < len(self.cells):
+            raise ValueError(f"skip must be in [0, {len(self.cells) - 1}] for a walk of {len(self.cells)} cells, "
+                             f"got {skip}")
         c = self.cells[skip:]
         return {"forward (filtering)": float(np.mean(self.alpha[skip:].argmax(axis=1) == c)),
                 "forward-backward (smoothing)": float(np.mean(self.gamma[skip:].argmax(axis=1) == c)),
                 "viterbi (most likely path)": float(np.mean(self.path[skip:] == c))}
 
     def table(self, skip: int = 10) -> str:
+        skip = min(skip, len(self.cells) // 2)  # a short walk: its second half
         full, late = self.accuracy(), self.accuracy(skip)
         rows = [f"| method | accuracy, all {len(self.cells)} steps | after the first {skip} |", "|---|---:|---:|"]
         for k in full:
@@ -100,9 +105,11 @@ class Localization:
         return "\n".join(rows)
 
 
-def localize(layout: str | Layout = "labyrinth", *, slip: float = 0.2, flip: float = 0.1, steps: int = 60,
-             seed: int = 0, env: gym.Env | None = None, progress: bool = False) -> Localization:
-    """A seeded random walk of ``steps`` moves in ``Maze-v0``, then filtering, smoothing and Viterbi."""
+def localize(layout: str | Layout, *, slip: float, flip: float, steps: int, seed: int,
+             env: gym.Env | None = None, progress: bool = False) -> Localization:
+    """A seeded random walk of ``steps`` moves in ``Maze-v0``, then filtering, smoothing and Viterbi.
+
+    Every knob is required: ``testbed localize`` takes its defaults from one place, its config."""
     lay = load_layout(layout)
     if steps < 1:
         raise ValueError(f"steps must be >= 1, got {steps}")

@@ -81,6 +81,7 @@ class ParticleFilter:
         self.total_log_likelihood = 0.0
         self.resampled = False
         self.n_resamples = 0
+        self.steps = 0  # updates so far
         self._estimate()
 
     # -- filterpy-style API ------------------------------------------------------------------
@@ -101,10 +102,14 @@ class ParticleFilter:
         if not isinstance(ll, np.ndarray) or ll.shape != (self.N,):
             got = getattr(ll, "shape", type(ll).__name__)
             raise ValueError(f"loglik_fn must return an array of shape ({self.N},), got {got}")
+        self.steps += 1
         lw = np.add(self.logw, ll, out=self._lw)
         top = lw.max()
-        if math.isnan(top):
-            raise ValueError(f"loglik_fn returned NaN for {int(np.isnan(ll).sum())} of {self.N} particles")
+        if math.isnan(top) or top == math.inf:  # a bug in the model, not an unlikely reading: say where
+            bad = np.isnan(ll) | (ll == math.inf)
+            raise ValueError(f"loglik_fn returned {'NaN' if math.isnan(top) else '+inf'} for {int(bad.sum())} of "
+                             f"{self.N} particles (first: particle {int(np.argmax(bad))}) at update {self.steps}; "
+                             "log-likelihoods must be finite or -inf")
         if top == -math.inf:  # impossible under every particle: keep the weights, go on
             self.log_likelihood = -math.inf
             self.total_log_likelihood = -math.inf

@@ -78,10 +78,11 @@ class Posterior:
         return "\n".join(rows) + f"\n\nMetropolis-Hastings acceptance rate {s['acceptance_rate']:.2f}"
 
 
-def identify(problem: CartProblem, run: CartRun, *, n_samples: int = 2000, burn_in: int = 600,
+def identify(problem: CartProblem, run: CartRun, *, n_samples: int, burn_in: int,
              prior_damping: float = 1.0, prior_sigma: float = 0.1, seed: int | None = None,
              progress: bool = False) -> Posterior:
-    """Posterior over (b, σ) from the run's readings (a Gaussian position sensor)."""
+    """Posterior over (b, σ) from the run's readings (a Gaussian position sensor). The chain's length
+    is required: ``testbed identify`` takes its defaults from one place, its config."""
     if problem.scenario.sensor != "gaussian":
         raise ValueError(f"identify needs the Gaussian position sensor, scenario {problem.scenario.name!r} "
                          f"has {problem.scenario.sensor!r}")

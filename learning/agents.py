@@ -30,6 +30,7 @@ the agent's own ``numpy.random.Generator`` (``seed``).
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import os
@@ -122,25 +123,30 @@ class TabularAgent:
     def _tables(self) -> dict[str, np.ndarray]:
         return {"q": self.q}
 
-    def save(self, path: str | Path, *, env_id: str | None = None, env_kwargs: dict | None = None,
+    def save(self, path: str | Path, *, env=None, env_id: str | None = None, env_kwargs: dict | None = None,
              discretizer: dict | None = None) -> Path:
-        """Write ``.npz``: the tables, counters, RNG state and JSON metadata (enough to resume bit for bit)."""
+        """Write ``.npz``: the tables, counters, RNG state and JSON metadata (enough to resume bit for bit).
+
+        With ``env`` the file records its world's fingerprint (:func:`world_fingerprint`), which
+        :func:`load_agent` checks; ``env_id`` / ``env_kwargs`` name the world without one."""
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         try:
             pkg = version("testbed")
         except PackageNotFoundError:
             pkg = "unknown"
-        meta = {"format": "testbed-agent/1", "algorithm": self.algorithm, "n_states": self.n_states,
+        world = world_fingerprint(env) if env is not None else {"env_id": env_id, "env_kwargs": env_kwargs or {}}
+        meta = {"format": FORMAT, "algorithm": self.algorithm, "n_states": self.n_states,
                 "n_actions": self.n_actions, "hyperparameters": self.hyperparameters(), "episodes": self.episodes,
-                "env_id": env_id, "env_kwargs": env_kwargs or {}, "discretizer": discretizer,
-                "package_version": pkg, "rng_state": self.rng.bit_generator.state, "extra": self._extra_meta()}
+                "world": world, "discretizer": discretizer if discretizer is not None else
+                getattr(env, "discretizer_spec", None), "package_version": pkg,
+                "rng_state": self.rng.bit_generator.state, "extra": self._extra_meta()}
         # Written beside and then renamed: an interrupted save never leaves half a file.
         tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
         try:
             with open(tmp, "wb") as fh:
-                np.savez(fh, meta=np.array(json.dumps(meta)), visits=self.visits, u=self._u, k=np.array(self._k),
-                         **self._tables())
+                np.savez(fh, meta=np.array(json.dumps(meta, default=str)), visits=self.visits, u=self._u,
+                         k=np.array(self._k), **self._tables())
             os.replace(tmp, path)
         finally:
             tmp.unlink(missing_ok=True)
@@ -270,43 +276,117 @@ def make_agent(algorithm: str, n_states: int, n_actions: int, **kwargs) -> Tabul
     return AGENTS[algorithm](n_states, n_actions, **kwargs)
 
 
+FORMAT = "testbed-agent/2"  # 2 added the world's fingerprint; 1 named only the env id
+READS = ("testbed-agent/1", FORMAT)
+
+
+def world_fingerprint(env) -> dict:
+    """What identifies an agent's world: the env id, its keyword arguments (less ``render_mode``)
+    and, for maze worlds, a SHA-256 of the layout's grid (two layouts of the same size differ)."""
+    base = env.unwrapped
+    spec = base.spec
+    kwargs = {k: v for k, v in (spec.kwargs if spec else {}).items() if k != "render_mode"}
+    fp = {"env_id": spec.id if spec else type(base).__name__, "env_kwargs": json.loads(json.dumps(kwargs, default=str)),
+          "measured": True}
+    grid = getattr(getattr(base, "layout", None), "grid", None)
+    if grid is not None:
+        fp["layout_sha256"] = hashlib.sha256("\n".join(grid).encode()).hexdigest()
+    return fp
+
+
+def _field(meta: dict, key: str, path: Path, kind=None):
+    if key not in meta:
+        raise ValueError(f"{path}: agent file lacks the field {key!r}")
+    if kind is not None and not isinstance(meta[key], kind):
+        raise ValueError(f"{path}: field {key!r} is {type(meta[key]).__name__}, expected {kind.__name__}")
+    return meta[key]
+
+
 def load_agent(path: str | Path, env=None) -> TabularAgent:
-    """Load an agent saved with :meth:`TabularAgent.save`; check it against ``env`` when given."""
+    """Load an agent saved with :meth:`TabularAgent.save`; check it against ``env`` when given.
+
+    ``ValueError`` naming the file and the field for: a missing file, anything that is not a
+    testbed agent file, an unknown format version, missing fields, tables of the wrong shape or
+    holding NaN or inf, and (with ``env``) another world than the one it was trained on."""
     path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"{path}: agent file not found")
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
+    except ValueError as exc:  # numpy's words for a .npy/.npz it cannot take without pickles
+        raise ValueError(f"{path}: not a testbed agent file ({exc})") from None
+    except Exception as exc:
+        raise ValueError(f"{path}: not a testbed agent file (not an .npz archive: {type(exc).__name__})") from None
+    if not isinstance(arrays, dict) or "meta" not in arrays:
+        raise ValueError(f"{path}: not a testbed agent file (no 'meta' field)")
+    try:
         meta = json.loads(str(arrays["meta"]))
-        if meta.get("format") != "testbed-agent/1":
-            raise KeyError("format")
-    except FileNotFoundError:
-        raise ValueError(f"{path}: agent file not found") from None
-    except Exception as exc:  # zip, npz, JSON or key errors all mean the same to the user
-        raise ValueError(f"{path}: not a readable testbed agent file ({type(exc).__name__}: {exc})") from None
-    hp = dict(meta["hyperparameters"])
-    policy = policy_from_dict(hp.pop("policy"))
-    extra = {"first_visit": hp.pop("first_visit")} if "first_visit" in hp else {}
-    agent = make_agent(meta["algorithm"], meta["n_states"], meta["n_actions"], policy=policy, **hp, **extra)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path}: field 'meta' is not JSON ({exc})") from None
+    fmt = meta.get("format") if isinstance(meta, dict) else None
+    if fmt not in READS:
+        raise ValueError(f"{path}: format {fmt!r} is not one this version reads ({', '.join(READS)})")
+    algorithm = _field(meta, "algorithm", path, str)
+    if algorithm not in AGENTS:
+        raise ValueError(f"{path}: field 'algorithm' is {algorithm!r}, not one of {sorted(AGENTS)}")
+    n_s, n_a = _field(meta, "n_states", path, int), _field(meta, "n_actions", path, int)
+    hp = dict(_field(meta, "hyperparameters", path, dict))
+    for key in ("episodes", "rng_state"):
+        _field(meta, key, path)
+    try:
+        policy = policy_from_dict(hp.pop("policy"))
+        extra = {"first_visit": hp.pop("first_visit")} if "first_visit" in hp else {}
+        agent = make_agent(algorithm, n_s, n_a, policy=policy, **hp, **extra)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: field 'hyperparameters' does not make a {algorithm} agent ({exc})") from None
     shape = (agent.n_states, agent.n_actions)
     for name in agent._tables():
         if name not in arrays or arrays[name].shape != shape:
             got = arrays[name].shape if name in arrays else "missing"
             raise ValueError(f"{path}: table {name!r} has shape {got}, metadata says {shape}")
-    agent._restore(arrays, meta)
-    agent.env_id, agent.env_kwargs, agent.discretizer = meta["env_id"], meta["env_kwargs"], meta["discretizer"]
+        bad = ~np.isfinite(arrays[name])
+        if bad.any():
+            s, a = map(int, np.argwhere(bad)[0])
+            raise ValueError(f"{path}: table {name!r} holds {arrays[name][s, a]} at state {s}, action {a} "
+                             f"({int(bad.sum())} entries not finite)")
+    for name in ("visits", "u", "k"):
+        if name not in arrays:
+            raise ValueError(f"{path}: agent file lacks the array {name!r}")
+    try:
+        agent._restore(arrays, meta)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: the saved RNG state or counters cannot be restored ({exc})") from None
+    world = meta.get("world") or {"env_id": meta.get("env_id"), "env_kwargs": meta.get("env_kwargs", {})}
+    agent.world, agent.env_id, agent.env_kwargs = world, world.get("env_id"), world.get("env_kwargs", {})
+    agent.discretizer = meta.get("discretizer")
     if env is not None:
         check_agent_fits(agent, env, source=str(path))
     return agent
 
 
 def check_agent_fits(agent: TabularAgent, env, source: str = "agent") -> None:
-    """``ValueError`` unless the agent's table matches ``env``'s discrete spaces (and its id, when recorded)."""
+    """``ValueError`` unless the agent's table matches ``env``'s discrete spaces and, when the agent
+    knows its world, ``env`` is that world (id, keyword arguments, layout)."""
     n_s = getattr(env.observation_space, "n", None)
     n_a = getattr(env.action_space, "n", None)
     if (n_s, n_a) != (agent.n_states, agent.n_actions):
         raise ValueError(f"{source}: Q-table is {agent.n_states} states x {agent.n_actions} actions, "
                          f"the environment has {n_s} x {n_a}")
-    env_id = getattr(getattr(env.unwrapped, "spec", None), "id", None)
-    recorded = getattr(agent, "env_id", None)
-    if recorded and env_id and recorded != env_id:
-        raise ValueError(f"{source}: trained on {recorded}, used with {env_id}")
+    trained = getattr(agent, "world", None) or {}
+    if not trained.get("env_id"):
+        return
+    here = world_fingerprint(env)
+    if trained["env_id"] != here["env_id"]:
+        raise ValueError(f"{source}: trained on {trained['env_id']}, used with {here['env_id']}")
+    if "layout_sha256" in trained and trained["layout_sha256"] != here.get("layout_sha256"):
+        raise ValueError(f"{source}: trained on another layout ({trained['env_kwargs'].get('layout')!r}, "
+                         f"sha256 {trained['layout_sha256'][:12]}…) than this env's "
+                         f"({here['env_kwargs'].get('layout')!r}, sha256 {str(here.get('layout_sha256'))[:12]}…)")
+    if not trained.get("measured"):
+        return  # the world was only named (``save(env_id=…)``): its id is all there is to check
+    # the layout may be named differently (a shipped name, a file, its text): its hash was compared
+    a = {k: v for k, v in trained["env_kwargs"].items() if k != "layout"}
+    b = {k: v for k, v in here["env_kwargs"].items() if k != "layout"}
+    if a != b:
+        raise ValueError(f"{source}: trained on {trained['env_id']} with {a}, used with {b}")

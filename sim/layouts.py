@@ -240,8 +240,11 @@ def parse_layout(text: str, *, name: str | None = None, source: str = "<layout>"
 
     def square_cells(key: str) -> list[Cell]:
         value, lineno = header[key]
+        if len(value) != 1 or not ("A" <= value <= "Z") or value in (START, GOAL):
+            raise ValueError(f"{source}: line {lineno}: {key}: {value!r} must be the letter of a named square "
+                             "('A'-'Z', not S or G: draw those in the grid instead)")
         cells = [(r, c) for r, row in enumerate(grid) for c, ch in enumerate(row) if ch == value]
-        if len(value) != 1 or not cells:
+        if not cells:
             raise ValueError(f"{source}: line {lineno}: {key}: {value!r} names no square of the grid")
         return cells
 
@@ -319,6 +322,8 @@ def shipped_layouts() -> list[str]:
 
 
 _RANDOM = re.compile(r"^random:(\d+)x(\d+):(-?\d+)$")
+#: A random maze of R x C rooms has (2R+1)(2C+1) cells; beyond this it is no longer a tabular world.
+MAX_RANDOM_ROOMS = 250_000
 
 
 def load_layout(spec: str | Layout, *, cell_size: float = 1.0) -> Layout:
@@ -332,6 +337,10 @@ def load_layout(spec: str | Layout, *, cell_size: float = 1.0) -> Layout:
     m = _RANDOM.match(spec)
     if m:
         r, c, seed = map(int, m.groups())
+        if seed < 0:
+            raise ValueError(f"layout {spec!r}: the seed must be a non-negative integer, got {seed}")
+        if r * c > MAX_RANDOM_ROOMS:
+            raise ValueError(f"layout {spec!r}: {r}x{c} rooms; at most {MAX_RANDOM_ROOMS} rooms in all")
         return parse_layout(generate_maze(r, c, seed), source=spec, cell_size=cell_size)
     if spec.startswith("random:"):
         raise ValueError(f"layout {spec!r}: random layouts are written 'random:RxC:SEED', e.g. 'random:7x9:0'")
@@ -340,7 +349,11 @@ def load_layout(spec: str | Layout, *, cell_size: float = 1.0) -> Layout:
         return parse_layout(shipped.read_text(), name=spec, source=f"models/mazes/{spec}.txt", cell_size=cell_size)
     path = Path(spec)
     if path.is_file():
-        return parse_layout(path.read_text(), name=path.stem, source=str(path), cell_size=cell_size)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ValueError(f"{path}: not a text layout file (byte {exc.start} is not UTF-8)") from None
+        return parse_layout(text, name=path.stem, source=str(path), cell_size=cell_size)
     raise ValueError(
         f"layout {spec!r} is neither a shipped layout ({', '.join(shipped_layouts())}), "
         f"a file, layout text, nor 'random:RxC:SEED'"

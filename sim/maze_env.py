@@ -50,15 +50,15 @@ def _wrap(angle: float) -> float:
 
 
 def check_action(action: Any, n: int) -> int:
-    """``action`` as an int in ``[0, n)``; anything else raises ``ValueError`` naming the range."""
-    try:
-        a = int(action)
-        ok = a == action and 0 <= a < n
-    except (TypeError, ValueError, OverflowError):
-        ok = False
+    """``action`` as an int in ``[0, n)``: a Python or numpy integer, or a 0-d integer array. Floats
+    (even ``2.0``) and booleans are refused: ``ValueError`` naming the range."""
+    if isinstance(action, np.ndarray) and action.shape == () and action.dtype.kind in "iu":
+        action = action.item()
+    ok = isinstance(action, (int, np.integer)) and not isinstance(action, (bool, np.bool_)) and 0 <= action < n
     if not ok:
-        raise ValueError(f"action must be an integer in [0, {n - 1}] (Discrete({n})), got {action!r}")
-    return a
+        raise ValueError(f"action must be an integer in [0, {n - 1}] (Discrete({n})), got {action!r} "
+                         f"({type(action).__name__})")
+    return int(action)
 
 
 class MazeEnv(gym.Env):

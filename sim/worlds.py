@@ -99,7 +99,7 @@ def build_maze(layout: Layout, *, n_rangefinders: int = 8, timestep: float = TIM
     spec = mujoco.MjSpec()
     spec.modelname = f"maze_{layout.name}".replace(":", "_")
     spec.option.timestep = timestep
-    # Velocity actuators diverged with Euler in a probe; implicitfast is stable (NOTES.md).
+    # Velocity actuators diverged with the Euler integrator in a probe; implicitfast is stable.
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.gravity = [0.0, 0.0, -9.81]
     width, height = layout.cols * s, layout.rows * s

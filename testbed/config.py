@@ -104,6 +104,8 @@ def check_value(f, value, name: str) -> Any:
     if m["kind"] is list:
         if isinstance(value, str):
             value = [v.strip() for v in value.split(",") if v.strip()]
+        elif isinstance(value, (int, float)) and not isinstance(value, bool):
+            value = [value]  # one value where a list is expected: a list of one
         if not isinstance(value, list):
             raise ConfigError(f"{name} = {value!r}: expected {_type_name(m)}")
         if not value:

@@ -196,7 +196,7 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
             # the agent's own count: an interrupt between an episode's end and its callback leaves the
             # recorded curve one episode short of it
             recorder.progress["episodes"] = agent.episodes
-            agent.save(npz, env_id=cfg.env, env_kwargs=cfg.env_kwargs, discretizer=getattr(env, "discretizer_spec", None))
+            agent.save(npz, env=env)
             raise Interrupted(f"{algo} interrupted at episode {agent.episodes} ({recorder.progress['phase']}); "
                               f"kept the recording {rrd} and the agent trained so far, {npz}") from None
         recorder.progress["phase"] = "done"
@@ -204,8 +204,7 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
         log_q_table(recorder, agent)
         if isinstance(env, MazeCells):
             log_policy_arrows(recorder, agent, env.layout, env.headings)
-        saved = agent.save(npz, env_id=cfg.env, env_kwargs=cfg.env_kwargs,
-                           discretizer=getattr(env, "discretizer_spec", None))
+        saved = agent.save(npz, env=env)
         env.close()
     return LearnRun(cfg, agent, result, evaluation, saved, rrd)
 

@@ -112,14 +112,18 @@ def test_long_sequences_do_not_underflow():
     assert np.all(np.isfinite(beta)) and np.all(beta.max(axis=1) > 0)
 
 
-def test_impossible_observation_gives_minus_inf():
+def test_impossible_observations_raise_naming_the_step():
     pi = np.array([1.0, 0.0])
     A = np.array([[1.0, 0.0], [0.0, 1.0]])
     B = np.array([[1.0, 0.0], [0.0, 1.0]])
-    alpha, ll = forward(pi, A, B, [0, 0, 1, 0])
-    assert ll == -math.inf and np.all(np.isnan(alpha[2:]))
+    with pytest.raises(ValueError, match=r"impossible.*obs\[2\] cannot follow obs\[:2\]"):
+        forward(pi, A, B, [0, 0, 1, 0])
+    with pytest.raises(ValueError, match=r"obs\[0\] has probability 0"):
+        forward(pi, A, B, [1, 0])
+    with pytest.raises(ValueError, match=r"impossible.*step 1"):
+        backward(A, np.array([[1.0, 0.0], [1.0, 0.0]]), [0, 0, 1])
     path, lp = viterbi(pi, A, B, [0, 0, 1])
-    assert lp == -math.inf
+    assert lp == -math.inf  # the best path's log-probability: -inf is its honest value
     with pytest.raises(ValueError, match="impossible"):
         forward_backward(pi, A, B, [0, 1])
 

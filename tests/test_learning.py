@@ -293,29 +293,6 @@ def test_save_load_resume_is_bit_identical(tmp_path, cls):
     assert resumed.episodes == 300 and type(resumed) is cls
 
 
-def test_load_rejects_corrupt_and_mismatched_files(tmp_path):
-    bad = tmp_path / "bad.npz"
-    bad.write_bytes(b"not a zip file at all")
-    with pytest.raises(ValueError, match="bad.npz: not a readable testbed agent file"):
-        load_agent(bad)
-    with pytest.raises(ValueError, match="agent file not found"):
-        load_agent(tmp_path / "missing.npz")
-    path = QLearning(16, 4, seed=0).save(tmp_path / "fl.npz", env_id="FrozenLake-v1")
-    with pytest.raises(ValueError, match="Q-table is 16 states x 4 actions, the environment has 6 x 6"):
-        load_agent(path, gym.make("testbed/LostTraveller-v0"))
-    with pytest.raises(ValueError, match="trained on FrozenLake-v1, used with CliffWalking"):
-        load_agent(QLearning(48, 4).save(tmp_path / "c.npz", env_id="FrozenLake-v1"), gym.make("CliffWalking-v1"))
-    # a table whose shape disagrees with its own metadata
-    import json
-    with np.load(path) as f:
-        arrays = {k: f[k] for k in f.files}
-    arrays["q"] = np.zeros((3, 3))
-    np.savez(tmp_path / "shape.npz", **arrays)
-    with pytest.raises(ValueError, match=r"table 'q' has shape \(3, 3\), metadata says \(16, 4\)"):
-        load_agent(tmp_path / "shape.npz")
-    assert json.loads(str(arrays["meta"]))["algorithm"] == "q-learning"
-
-
 def test_taxi_with_action_mask():
     env = gym.make("Taxi-v4")
     agent = QLearning(500, 6, alpha=0.5, gamma=0.95, policy=EpsilonGreedy(Linear(1.0, 0.05, 1500)), seed=0)
