@@ -281,3 +281,18 @@ def test_learn_from_a_toml_config(tmp_path):
         bad.write_text(text)
         res = _cli("learn", "--config", bad, "--quiet", "--out", tmp_path / "none")
         assert res.returncode == 2 and message in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_full_disk_stops_learn_with_one_line(tmp_path):
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=4m", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        res = _cli("learn", "--episodes", "100000", "--quiet", "--out", mnt)
+        assert res.returncode == 1 and len(res.stderr.strip().splitlines()) == 1, res.stderr
+        assert f"in {mnt}: no space left on device" in res.stderr
+        rec = read_recording(next(mnt.glob("learn-*.rrd")))
+        assert rec.status["status"] == "failed" and len(rec.series("/actions")[0]) > 1000
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)

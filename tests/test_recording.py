@@ -208,21 +208,21 @@ os.kill(os.getpid(), signal.SIGKILL)
 def test_full_disk_names_the_folder_and_keeps_what_was_written(tmp_path):
     mnt = tmp_path / "tiny"
     mnt.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=256k", "tmpfs", str(mnt)],
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)],
                       capture_output=True).returncode != 0:
         pytest.skip("cannot mount a small tmpfs here (needs root)")
     try:
         path = mnt / "full.rrd"
         with pytest.raises(RecordingWriteError, match=f"in {mnt}: no space left on device"):
             with Recorder(path) as rec:
-                for k in range(200_000):
+                for k in range(400_000):
                     rec.scalars("x", [float(k)] * 8, step=k)
                     if k % 2000 == 0:
                         rec.flush()
         rec = read_recording(path)
-        assert rec.truncated or not rec.complete
+        assert rec.status["status"] == "failed" and "no space left" in rec.status["error"]
         steps, values = rec.series("x")
-        assert len(steps) > 0 and np.array_equal(values[:, 0], np.arange(len(steps)))
+        assert len(steps) > 10_000 and np.array_equal(values[:, 0], np.arange(len(steps)))
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
 

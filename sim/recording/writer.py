@@ -31,6 +31,8 @@ APPLICATION_ID = "testbed"
 META, META_JSON, META_STATUS = "meta", "meta/json", "meta/status"
 #: How long a flush may wait for rerun's file writer before the run is declared stuck.
 FLUSH_TIMEOUT_S = 120.0
+#: Free space a recording leaves on its device (bytes): below it the run stops writing.
+DISK_MARGIN = 1 << 20
 
 
 class RecordingWriteError(RuntimeError):
@@ -152,6 +154,7 @@ class Recorder:
         self._pending = 0
         self._last_flush = time.monotonic()
         self.closed = False
+        self._failed = False
         self.progress: dict = {}
         self.metadata = self._log_metadata(metadata or {})
         self.flush()  # the metadata first in the file: a cut copy still says what the run was
@@ -242,27 +245,46 @@ class Recorder:
                 or time.monotonic() - self._last_flush > self.flush_seconds:
             self.flush()
 
+    def _free(self) -> int | None:
+        try:
+            return shutil.disk_usage(self.path.parent).free
+        except OSError:
+            return None
+
     def flush(self) -> None:
-        """Send every buffered row and push it to the file."""
+        """Send every buffered row and push it to the file.
+
+        rerun's file writer does not always survive a full disk: its flush, and then the
+        stream's teardown, were seen to block forever after ENOSPC. So the free space is
+        checked first (one ``statvfs``, about once a second): with less than the rows to
+        send plus :data:`DISK_MARGIN` left, the run stops with :class:`RecordingWriteError`
+        while the file is still whole, and the footer still fits."""
+        if self._failed:
+            return
+        pending = sum(t.n * (t.width + len(t.timelines)) * 8 for t in self._tables)
+        free = self._free()
+        if free is not None and free < pending + DISK_MARGIN:
+            self._failed = True
+            raise self._write_error(None)
         try:
             for t in self._tables:
                 t.send(self.rec)
             self.rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
         except RuntimeError as exc:
+            self._failed = True
             raise self._write_error(exc) from None
         self._pending = 0
         self._last_flush = time.monotonic()
 
-    def _write_error(self, exc: Exception) -> RecordingWriteError:
+    def _write_error(self, exc: Exception | None) -> RecordingWriteError:
         folder = self.path.parent
-        try:
-            full = shutil.disk_usage(folder).free < 1 << 20
-        except OSError:
-            full = False
+        free = self._free()
         # rerun reports a failed write only as "File-writer thread shut down prematurely";
         # the free space on the folder's device tells a full disk from other failures.
-        why = "no space left on device" if full else f"the file writer stopped ({exc})"
-        self.closed = True
+        if exc is None or (free is not None and free < DISK_MARGIN):
+            why = "no space left on device"
+        else:
+            why = f"the file writer stopped ({exc})"
         return RecordingWriteError(f"cannot write recording {self.path} in {folder}: {why}; "
                                    "what was written before is kept")
 
@@ -270,13 +292,16 @@ class Recorder:
         """Record how the run ended (``/meta/status``), flush, and write the footer."""
         if self.closed:
             return
+        self.closed = True
         try:
             self.rec.log(META_STATUS, rr.TextDocument(json.dumps({"status": status, **self.progress, **detail},
                                                                  default=str),
                                                       media_type=rr.MediaType.TEXT), static=True)
-            self.flush()
+            if self._failed:  # what is buffered cannot be written; the status and footer are small
+                self.rec.flush(timeout_sec=5.0)
+            else:
+                self.flush()
         finally:
-            self.closed = True
             try:
                 self.rec.disconnect()
             except RuntimeError:
