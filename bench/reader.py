@@ -14,6 +14,7 @@ Without a file it records a Q-learning run on Maze-v0 ``labyrinth`` long enough 
 
 from __future__ import annotations
 
+import _isolate  # noqa: F401  (keeps bench/learning.py from shadowing the learning package)
 import sys
 import tempfile
 import time

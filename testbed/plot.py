@@ -53,13 +53,14 @@ def _learn(plt, recs, window: int):
     else:
         ax.plot(logs[0][1].returns, color="C0", alpha=0.25, label="per episode")
         ax.plot(curves[0], color="C0", label=f"rolling mean ({window})")
-    ax.set(xlabel="training episode", ylabel="return", title="learning curve")
     ax.legend()
-    names = [f"{(r.metadata.get('config', {}).get('algorithm') or ['?'])[0]}\nseed {r.metadata.get('seed')}"
-             for r, _ in logs]
+    algos = [(r.metadata.get("config", {}).get("algorithm") or ["?"])[0] for r, _ in logs]
+    same = len(set(algos)) == 1
+    names = [f"{'' if same else a + chr(10)}seed {r.metadata.get('seed')}" for a, (r, _) in zip(algos, logs)]
+    ax.set(xlabel="training episode", ylabel="return", title="learning curve" + (f": {algos[0]}" if same else ""))
     rates = [100 * log.eval_success.mean() if len(log.eval_success) else 0.0 for _, log in logs]
     ax2.bar(range(len(rates)), rates, color="C2")
-    ax2.set_xticks(range(len(rates)), names, fontsize=7)
+    ax2.set_xticks(range(len(rates)), names, fontsize=7, rotation=0 if len(rates) < 6 else 90)
     ax2.set(ylim=(0, 105), ylabel="greedy success %", title="evaluation")
     return fig
 

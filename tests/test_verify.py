@@ -189,3 +189,34 @@ def test_interrupted_learn_keeps_the_agent_and_verifies(tmp_path, monkeypatch):
     assert agent.episodes == 8 and np.abs(agent.q).sum() > 0
     v = verify(rec)
     assert v.status == "ok" and "interrupted" in v.message
+
+
+def test_training_curves_read_back_with_the_episode_index(out):
+    from learning.record import read_learning
+    cfg = learn.LearnConfig(env_kwargs={"layout": "grid3x3"}, episodes=12, eval_episodes=4)
+    run = learn.run(cfg, out=out, stem="curves")[0]
+    log = read_learning(read_recording(run.recording))
+    assert np.array_equal(log.episodes, np.arange(12))
+    assert np.array_equal(log.returns, run.result.returns) and np.array_equal(log.lengths, run.result.lengths)
+    assert np.array_equal(log.eval_returns, run.evaluation.returns) and len(log.eval_success) == 4
+    assert np.array_equal(log.q, run.agent.q)
+
+
+@pytest.mark.parametrize("delta", [1e-9, 5e-16])
+def test_the_smallest_change_fails(maze_learn, tmp_path, delta):
+    rec = read_recording(maze_learn)
+    steps, obs = rec.series("/sensors/observation")
+    value = float(obs[20, 5]) * (1 + delta) if obs[20, 5] else delta
+    assert value != obs[20, 5]
+    bad = tmp_path / "tiny.rrd"
+    rewrite(maze_learn, bad, edit_scalar("/sensors/observation", 20, 5, value))
+    v = _status(bad)
+    assert v.status == "failed" and v.differences[0].index == 20
+
+
+def test_numbers_compare_by_their_bits():
+    from sim.recording.diff import first_difference
+    idx = np.arange(2)
+    assert first_difference("/x", "step", idx, np.array([[np.nan], [1.0]]), np.array([[np.nan], [1.0]])) is None
+    d = first_difference("/x", "step", idx, np.array([[0.0], [1.0]]), np.array([[-0.0], [1.0]]))
+    assert d is not None and d.index == 0

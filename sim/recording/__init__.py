@@ -20,18 +20,12 @@ Recommended import::
 
     from sim.recording import Recorder, RecordRun, read_recording
 
-Example::
+Example (recording: see :class:`RecordRun`)::
 
-    import gymnasium as gym, sim
-    from sim.recording import Recorder, RecordRun, read_recording
-    with Recorder("recordings/maze.rrd", metadata={"seed": 0}) as rec:
-        env = RecordRun(gym.make("testbed/Maze-v0", layout="grid3x3"), rec)
-        env.reset(seed=0)
-        for a in (2, 2, 3, 3):
-            env.step(a)
-        env.close()
+    from sim.recording import read_recording, diff
     rec = read_recording("recordings/maze.rrd")
     rec.scalars("/metrics/reward").to_pandas()     # step, sim_time, value
+    diff(rec, read_recording("recordings/again.rrd"))  # [] when they hold the same data
 """
 
 from .diff import Difference, diff
