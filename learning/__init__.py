@@ -9,6 +9,9 @@ Recommended import::
   gamma, policy, q_init, seed)``; ``agent.save(path)`` / ``load_agent(path, env)``;
 - action selection (:mod:`learning.policies`): ``Greedy``, ``EpsilonGreedy``, ``Softmax``
   with ``Constant``, ``Linear`` and ``Exponential`` schedules;
+- eligibility traces (:mod:`learning.traces`): ``SARSALambda``, ``WatkinsQLambda``,
+  ``TrueOnlineSARSALambda`` (``lam``, ``trace``), and ``TDLambda`` / ``TrueOnlineTDLambda``
+  for prediction;
 - loops (:mod:`learning.train`): ``train``, ``evaluate``, ``train_seeds``;
 - planning baselines (:mod:`learning.planning`): value iteration and policy evaluation
   from a model, used to check what the agents learn.
@@ -17,9 +20,14 @@ Recommended import::
 from .agents import (AGENTS, SARSA, DoubleQLearning, ExpectedSARSA, MonteCarloControl, QLearning, TabularAgent,
                      check_agent_fits, load_agent, make_agent)
 from .policies import Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax
+from .traces import (LAMBDA_AGENTS, SARSALambda, TDLambda, TrueOnlineSARSALambda, TrueOnlineTDLambda,
+                     WatkinsQLambda)
 from .train import EvalResult, SeedsResult, TrainResult, evaluate, train, train_seeds
 
-__all__ = ["AGENTS", "SARSA", "Constant", "DoubleQLearning", "EpsilonGreedy", "EvalResult", "ExpectedSARSA",
+AGENTS.update(LAMBDA_AGENTS)  # make_agent and load_agent know them by name
+
+__all__ = ["AGENTS", "LAMBDA_AGENTS", "SARSA", "SARSALambda", "TDLambda", "TrueOnlineSARSALambda",
+           "TrueOnlineTDLambda", "WatkinsQLambda", "Constant", "DoubleQLearning", "EpsilonGreedy", "EvalResult", "ExpectedSARSA",
            "Exponential", "Greedy", "Linear", "MonteCarloControl", "QLearning", "SeedsResult", "Softmax",
            "TabularAgent", "TrainResult", "check_agent_fits", "evaluate", "load_agent", "make_agent", "train",
            "train_seeds"]

@@ -14,8 +14,9 @@ from pathlib import Path
 import gymnasium as gym
 
 import sim  # noqa: F401  (registers the environments)
-from learning import (AGENTS, Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax, TabularAgent, evaluate,
+from learning import (AGENTS, LAMBDA_AGENTS, Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax, TabularAgent, evaluate,
                       make_agent, train)
+from learning.traces import TRACES
 from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table, read_learning
 from sim.discretize import DISCRETIZERS, MazeCells, make_discretizer
 from sim.recording import Recorder, RecordRun, claim_path
@@ -48,6 +49,9 @@ class LearnConfig:
     omega: float = option(None, "visit-count step size alpha = 1/n^omega instead of a constant alpha",
                           kind=float, optional=True, low=0.0, high=1.0, low_open=True)
     q_init: float = option(0.0, "initial Q-values (optimistic when high)")
+    lam: float = option(0.9, "trace decay lambda of sarsa-lambda, q-lambda and true-online-sarsa", low=0.0, high=1.0)
+    trace: str = option("replacing", "eligibility trace of sarsa-lambda and q-lambda (true-online-sarsa: always "
+                                     "dutch)", choices=TRACES)
     episodes: int = option(300, "training episodes", low=1)
     eval_episodes: int = option(50, "greedy evaluation episodes after training", low=1)
     max_steps: int = option(None, "cut episodes off after this many steps (on top of the env's TimeLimit)",
@@ -61,6 +65,10 @@ class LearnConfig:
             raise ConfigError(f"env = {self.env!r}: not a registered environment"
                               + (f" (did you mean {', '.join(close)}?)" if close else ""))
         check_env_kwargs(self.env, self.env_kwargs)
+        traced = [a for a in self.algorithm if a in LAMBDA_AGENTS]
+        if traced and self.omega is not None:
+            raise ConfigError(f"--omega: the trace agents ({', '.join(traced)}) use a constant alpha; "
+                              "drop --omega or train them separately")
 
 
 def parse_kw(items: list[str] | None) -> dict:
@@ -148,8 +156,12 @@ def build(cfg: LearnConfig, algorithm: str, recorder: Recorder | None = None) ->
         raise ConfigError(f"{cfg.env} has {env.observation_space} observations and {env.action_space} actions: "
                           "tabular agents need Discrete ones, and no discretiser for it is known "
                           "(--discretizer maze_cells or cart fit the testbed's own envs)")
+    if algorithm in LAMBDA_AGENTS:
+        extra = {"lam": cfg.lam} | ({} if algorithm == "true-online-sarsa" else {"trace": cfg.trace})
+    else:
+        extra = {"omega": cfg.omega}
     agent = make_agent(algorithm, int(n_s), int(n_a), alpha=cfg.alpha, gamma=cfg.gamma, policy=make_policy(cfg),
-                       q_init=cfg.q_init, omega=cfg.omega, seed=cfg.seed)
+                       q_init=cfg.q_init, seed=cfg.seed, **extra)
     return env, agent
 
 

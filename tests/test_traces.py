@@ -1,0 +1,239 @@
+"""Eligibility traces: λ = 0 is one-step, Sutton & Barto's 19-state random walk, the online λ-return."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from learning import (SARSA, EpsilonGreedy, Linear, QLearning, SARSALambda, TDLambda, TrueOnlineSARSALambda,
+                      TrueOnlineTDLambda, WatkinsQLambda, load_agent, train)
+
+
+def _policy():
+    return EpsilonGreedy(Linear(1.0, 0.05, 150))
+
+
+@pytest.mark.parametrize("trace", ["replacing", "accumulating", "dutch"])
+@pytest.mark.parametrize("one_step,traced", [(SARSA, SARSALambda), (QLearning, WatkinsQLambda)])
+def test_lambda_zero_is_the_one_step_agent_bit_for_bit(one_step, traced, trace):
+    a = one_step(16, 4, alpha=0.3, gamma=0.95, policy=_policy(), seed=3)
+    b = traced(16, 4, alpha=0.3, gamma=0.95, lam=0.0, trace=trace, policy=_policy(), seed=3)
+    ra = train(gym.make("FrozenLake-v1"), a, 300, seed=3)
+    rb = train(gym.make("FrozenLake-v1"), b, 300, seed=3)
+    assert a.q.tobytes() == b.q.tobytes() and np.array_equal(ra.returns, rb.returns)
+
+
+# -- the 19-state random walk (Sutton & Barto, 2nd ed., ch. 12) -----------------------------------
+N_STATES = 19
+TRUE_V = np.arange(1, N_STATES + 1) / 10.0 - 1.0  # -0.9 … 0.9
+LEFT, RIGHT = -1, N_STATES  # the two terminal states
+
+
+def walks(runs: int, episodes: int, seed: int = 0) -> list[list[list[tuple[int, float, int, bool]]]]:
+    """Per run, per episode, the transitions (s, r, s', terminated) of a walk from the centre."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(runs):
+        run = []
+        for _ in range(episodes):
+            s, ep = N_STATES // 2, []
+            while True:
+                s2 = s + (1 if rng.random() < 0.5 else -1)
+                done = s2 in (LEFT, RIGHT)
+                ep.append((s, -1.0 if s2 == LEFT else 1.0 if s2 == RIGHT else 0.0, s2, done))
+                if done:
+                    break
+                s = s2
+            run.append(ep)
+        out.append(run)
+    return out
+
+
+WALKS = walks(100, 10)
+
+
+def rms_error(make) -> float:
+    """RMS error of the values over the first 10 episodes, averaged over the 100 runs."""
+    errors = []
+    for run in WALKS:
+        learner = make()
+        for ep in run:
+            learner.begin_episode()
+            for s, r, s2, done in ep:
+                learner.update(s, r, s2 if not done else 0, done)
+            errors.append(math.sqrt(np.mean((learner.v - TRUE_V) ** 2)))
+    return float(np.mean(errors))
+
+
+ALPHAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
+
+
+@pytest.fixture(scope="module")
+def curves():
+    out = {}
+    for lam in (0.0, 0.4, 0.8, 0.9):
+        for name, cls in (("accumulating", TDLambda), ("true-online", TrueOnlineTDLambda)):
+            out[name, lam] = [rms_error(lambda: cls(N_STATES, alpha=a, gamma=1.0, lam=lam)) for a in ALPHAS]
+    return out
+
+
+def test_alpha_zero_keeps_the_initial_error():
+    assert rms_error(lambda: TDLambda(N_STATES, alpha=0.0, gamma=1.0, lam=0.8)) == pytest.approx(math.sqrt(0.3))
+    assert math.sqrt(0.3) == pytest.approx(0.5477, abs=1e-4)
+
+
+def test_td_lambda_has_the_books_shape(curves):
+    best = {lam: ALPHAS[int(np.argmin(curves["accumulating", lam]))] for lam in (0.0, 0.4, 0.8, 0.9)}
+    assert best[0.0] >= best[0.4] >= best[0.8] >= best[0.9] and best[0.0] > best[0.9]  # the best α shrinks
+    assert min(curves["accumulating", 0.8]) < min(curves["accumulating", 0.0])  # λ = 0.8 beats λ = 0
+    assert curves["accumulating", 0.9][-1] > 0.5  # large α with large λ goes wrong, as in the book
+
+
+def test_true_online_is_at_least_as_good_at_each_lambdas_best_alpha(curves):
+    for lam in (0.0, 0.4, 0.8, 0.9):  # each method at its own best α
+        assert min(curves["true-online", lam]) <= min(curves["accumulating", lam]) + 1e-12, lam
+    assert curves["true-online", 0.0] == pytest.approx(curves["accumulating", 0.0], abs=1e-12)  # λ = 0: TD(0)
+    assert max(curves["true-online", 0.9]) < max(curves["accumulating", 0.9])  # and far steadier at large α
+
+
+def online_lambda_return(transitions, v0: np.ndarray, alpha: float, gamma: float, lam: float) -> list[np.ndarray]:
+    """The online λ-return algorithm (Sutton & Barto, 2nd ed., §12.4): at every horizon h, redo the
+    episode's updates from ``v0`` toward the truncated λ-returns G_t^{λ|h}, bootstrapping from the
+    values of the horizon that reached each state. Returns the values after each step. O(T³)."""
+    T = len(transitions)
+    states = [t[0] for t in transitions] + [transitions[-1][2]]
+    rewards = [t[1] for t in transitions]
+    done_at_end = transitions[-1][3]
+    diag = [v0.copy()]  # theta_k^k, k = 0..T
+    for h in range(1, T + 1):
+        def boot(k):  # value of S_k under the weights of horizon k - 1 (0 at a terminal state)
+            if k == T and done_at_end:
+                return 0.0
+            return diag[k - 1][states[k]]
+        theta = v0.copy()
+        for t in range(h):
+            n_max = h - t
+            returns = []
+            for n in range(1, n_max + 1):
+                g = sum(gamma ** (i - 1) * rewards[t + i - 1] for i in range(1, n + 1)) + gamma ** n * boot(t + n)
+                returns.append(g)
+            g_lam = (1 - lam) * sum(lam ** (n - 1) * returns[n - 1] for n in range(1, n_max)) \
+                + lam ** (n_max - 1) * returns[n_max - 1]
+            theta[states[t]] += alpha * (g_lam - theta[states[t]])
+        diag.append(theta)
+    return diag[1:]
+
+
+def test_true_online_td_equals_the_online_lambda_return_at_every_step():
+    ep = min((e for run in WALKS for e in run if len(e) >= 25), key=len)  # a whole episode, ending in a reward
+    assert ep[-1][3] and ep[-1][1] != 0.0
+    v0 = np.random.default_rng(7).normal(0, 0.5, N_STATES)  # values that every step changes
+    for lam, gamma in ((0.8, 1.0), (0.5, 0.9)):
+        ref = online_lambda_return(ep, v0, 0.3, gamma, lam)
+        td = TrueOnlineTDLambda(N_STATES, alpha=0.3, gamma=gamma, lam=lam)
+        td.v[:] = v0
+        td.begin_episode()
+        for k, (s, r, s2, done) in enumerate(ep):
+            td.update(s, r, s2 if not done else 0, done)
+            assert np.max(np.abs(td.v - ref[k])) < 1e-10, (lam, k)
+            assert np.max(np.abs(td.v - v0)) > 0
+    accumulating = TDLambda(N_STATES, alpha=0.3, gamma=1.0, lam=0.8)
+    accumulating.v[:] = v0
+    for s, r, s2, done in ep:
+        accumulating.update(s, r, s2 if not done else 0, done)
+    assert np.max(np.abs(accumulating.v - online_lambda_return(ep, v0, 0.3, 1.0, 0.8)[-1])) > 1e-6
+
+
+# -- control: traces, cuts, cut-offs --------------------------------------------------------------
+def test_traces_start_empty_and_end_at_a_terminal_state():
+    agent = SARSALambda(4, 2, alpha=0.5, gamma=1.0, lam=1.0, trace="accumulating", seed=0)
+    agent.begin_episode()
+    agent.update(0, 1, 0.0, 1, 1, False, False)
+    agent.update(1, 1, 0.0, 2, 0, False, False)
+    assert agent._e.n == 2
+    agent.update(2, 0, 1.0, 3, None, True, False)
+    assert agent._e.n == 0
+    assert agent.q[2, 0] == agent.q[1, 1] == agent.q[0, 1] == pytest.approx(0.5)  # λ = γ = 1: the whole path
+    agent.update(0, 1, 0.0, 1, 1, False, False)
+    agent.begin_episode()
+    assert agent._e.n == 0
+
+
+def test_a_cut_off_bootstraps_and_the_trace_kinds_differ():
+    for trace, expected in (("accumulating", 2.0), ("replacing", 1.0), ("dutch", 1.5)):
+        agent = SARSALambda(2, 2, alpha=0.5, gamma=1.0, lam=1.0, trace=trace, seed=0)
+        agent.begin_episode()
+        agent.update(0, 0, 0.0, 0, 0, False, False)  # a self-loop: the pair is visited twice
+        agent._visit(0, 0)
+        assert agent._e.val[0] == pytest.approx(expected), trace
+    agent = SARSALambda(3, 2, alpha=1.0, gamma=0.5, lam=0.0, seed=0)
+    agent.q[2, 1] = 8.0
+    agent.update(0, 0, 1.0, 2, 1, False, True)  # truncated: r + γ Q(s', a')
+    assert agent.q[0, 0] == pytest.approx(5.0)
+
+
+def test_watkins_cuts_traces_after_an_exploratory_action_not_after_a_tie():
+    agent = WatkinsQLambda(3, 3, alpha=0.5, gamma=1.0, lam=1.0, seed=0)
+    agent.begin_episode()
+    agent.q[1] = [1.0, 1.0, 0.0]
+    agent.update(0, 0, 0.0, 1, 1, False, False)  # a' = 1 ties for the max: greedy, the trace lives on
+    assert agent._e.n == 1
+    agent.q[2] = [0.0, 3.0, 0.0]
+    agent.update(1, 1, 0.0, 2, 0, False, False)  # a' = 0 is not greedy at s' = 2: traces cut
+    assert agent._e.n == 0
+    sarsa = SARSALambda(3, 3, alpha=0.5, gamma=1.0, lam=1.0, seed=0)
+    sarsa.q[1] = [1.0, 1.0, 0.0]
+    sarsa.q[2] = [0.0, 3.0, 0.0]
+    sarsa.update(0, 0, 0.0, 1, 1, False, False)
+    sarsa.update(1, 1, 0.0, 2, 0, False, False)
+    assert sarsa._e.n == 2  # SARSA(λ) never cuts
+
+
+def test_sparse_traces_drop_only_negligible_pairs():
+    runs = []
+    for threshold in (0.0, 1e-12):
+        agent = SARSALambda(16, 4, alpha=0.2, gamma=0.99, lam=0.95, policy=_policy(), seed=1, threshold=threshold)
+        train(gym.make("FrozenLake-v1"), agent, 200, seed=1)
+        runs.append(agent.q.copy())
+    assert np.max(np.abs(runs[0] - runs[1])) < 1e-9
+
+
+def test_trace_agents_save_load_and_resume_bit_for_bit(tmp_path):
+    for cls in (SARSALambda, WatkinsQLambda, TrueOnlineSARSALambda):
+        kw = {} if cls is TrueOnlineSARSALambda else {"trace": "accumulating"}
+        straight = cls(16, 4, alpha=0.2, gamma=0.95, lam=0.8, policy=_policy(), seed=5, **kw)
+        env = gym.make("FrozenLake-v1")
+        train(env, straight, 200, seed=5)
+        paused = cls(16, 4, alpha=0.2, gamma=0.95, lam=0.8, policy=_policy(), seed=5, **kw)
+        env2 = gym.make("FrozenLake-v1")
+        train(env2, paused, 80, seed=5)
+        resumed = load_agent(paused.save(tmp_path / f"{cls.algorithm}.npz", env=env2), env2)
+        assert (resumed.lam, resumed.trace) == (0.8, kw.get("trace", "dutch"))
+        train(env2, resumed, 120)
+        assert resumed.q.tobytes() == straight.q.tobytes(), cls
+
+
+def test_bad_trace_settings_are_refused():
+    with pytest.raises(ValueError, match="lam must be in"):
+        SARSALambda(2, 2, lam=1.5)
+    with pytest.raises(ValueError, match="trace must be one of dutch for true-online-sarsa"):
+        TrueOnlineSARSALambda(2, 2, trace="replacing")
+    with pytest.raises(ValueError, match="trace must be one of"):
+        WatkinsQLambda(2, 2, trace="sticky")
+
+
+def test_trace_agents_learn_the_maze_from_the_cli(tmp_path):
+    from testbed.cli import main
+    code = main(["learn", "--kw", "layout=grid3x3", "--episodes", "60", "--eval-episodes", "10", "--algorithm",
+                 "sarsa-lambda,q-lambda,true-online-sarsa", "--lam", "0.9", "--quiet", "--out", str(tmp_path)])
+    assert code == 0
+    from sim.recording import read_recording
+    from testbed.verify import verify
+    for algo in ("sarsa-lambda", "q-lambda", "true-online-sarsa"):
+        rrd = next(tmp_path.glob(f"learn-*-{algo}.rrd"))
+        rec = read_recording(rrd)
+        assert rec.metadata["config"]["lam"] == 0.9
+        from learning.record import read_learning
+        assert read_learning(rec).eval_success.mean() == 1.0, algo
+        assert verify(rec).status == "ok"
