@@ -37,6 +37,8 @@ import numpy as np
 from .agents import TabularAgent
 
 TRACES = ("accumulating", "replacing", "dutch")
+#: Steps between two sweeps that drop negligible traces: the sweep costs more than the decay.
+PRUNE_EVERY = 16
 
 
 class _SparseTraces:
@@ -61,10 +63,11 @@ class _SparseTraces:
         return j
 
     def prune(self, threshold: float) -> None:
+        """Drop the pairs whose trace fell below ``threshold`` (every kind of trace here is > 0)."""
         n = self.n
         v = self.val[:n]
-        if n and np.abs(v).min() < threshold:
-            keep = np.abs(v) >= threshold
+        if n and v.min() < threshold:
+            keep = v >= threshold
             self.pos[self.idx[:n][~keep]] = -1
             k = int(keep.sum())
             self.idx[:k], self.val[:k] = self.idx[:n][keep], v[keep]
@@ -85,6 +88,7 @@ class _LambdaAgent(TabularAgent):
             raise ValueError(f"threshold must be in [0, 1), got {threshold!r}")
         self.lam, self.trace, self.threshold = float(lam), trace, float(threshold)
         self._e = _SparseTraces(self.n_states * self.n_actions)
+        self._since_prune = 0
         self._qf = self.q.reshape(-1)  # a flat view: the live pairs' indexes address it
 
     traces = TRACES
@@ -113,16 +117,20 @@ class _LambdaAgent(TabularAgent):
             e.val[j] = (1.0 - self.alpha) * e.val[j] + 1.0
 
     def _backup(self, delta: float, decay: float) -> None:
-        """Q ← Q + α δ e over the live pairs, then e ← decay · e (and drop what fell below threshold)."""
+        """Q ← Q + α δ e over the live pairs, then e ← decay · e; every ``PRUNE_EVERY`` steps the
+        pairs below threshold are dropped (they go on decaying until then)."""
         e = self._e
         n = e.n
-        idx, val = e.idx[:n], e.val[:n]
-        self._qf[idx] += (self.alpha * delta) * val
+        val = e.val[:n]
+        self._qf[e.idx[:n]] += (self.alpha * delta) * val
         if decay == 0.0:
             e.clear()
             return
         val *= decay
-        e.prune(self.threshold)
+        self._since_prune += 1
+        if self._since_prune >= PRUNE_EVERY:
+            self._since_prune = 0
+            e.prune(self.threshold)
 
 
 class SARSALambda(_LambdaAgent):
@@ -193,9 +201,11 @@ class TrueOnlineSARSALambda(_LambdaAgent):
         self._qf[e.idx[:n]] += (self.alpha * (delta + q_sa - self._q_old)) * e.val[:n]
         q[s, a] -= self.alpha * (q_sa - self._q_old)
         self._q_old = q_next
+        self._since_prune += 1
         if terminated:
             e.clear()
-        else:
+        elif self._since_prune >= PRUNE_EVERY:
+            self._since_prune = 0
             e.prune(self.threshold)
 
 

@@ -237,3 +237,28 @@ def test_trace_agents_learn_the_maze_from_the_cli(tmp_path):
         from learning.record import read_learning
         assert read_learning(rec).eval_success.mean() == 1.0, algo
         assert verify(rec).status == "ok"
+
+
+@pytest.mark.parametrize("trace", ["accumulating", "replacing"])
+def test_with_one_action_sarsa_lambda_is_td_lambda(trace):
+    """With a single action, Q(s, 0) is V(s) and SARSA(λ) is TD(λ): the control agents' traces,
+    decay (γλ with γ < 1) and terminal handling are those of the prediction rules tested above."""
+    for control, prediction in ((SARSALambda(N_STATES, 1, alpha=0.3, gamma=0.9, lam=0.7, trace=trace, seed=0),
+                                 TDLambda(N_STATES, alpha=0.3, gamma=0.9, lam=0.7, trace=trace)),
+                                (TrueOnlineSARSALambda(N_STATES, 1, alpha=0.3, gamma=0.9, lam=0.7, seed=0),
+                                 TrueOnlineTDLambda(N_STATES, alpha=0.3, gamma=0.9, lam=0.7))):
+        for ep in WALKS[5][:4]:
+            control.begin_episode()
+            prediction.begin_episode()
+            for s, r, s2, done in ep:
+                control.update(s, 0, r, s2 if not done else 0, None if done else 0, done, False)
+                prediction.update(s, r, s2 if not done else 0, done)
+            assert np.max(np.abs(control.q[:, 0] - prediction.v)) < 1e-12, type(control).__name__
+
+
+def test_dutch_traces_on_repeated_visits():
+    agent = SARSALambda(2, 2, alpha=0.5, gamma=1.0, lam=1.0, trace="dutch", seed=0)
+    agent.begin_episode()
+    for expected in (1.0, 1.5, 1.75):
+        agent._visit(0, 0)
+        assert agent._e.val[0] == pytest.approx(expected)
