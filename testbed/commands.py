@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from functools import partial
 import time
 from pathlib import Path
 
@@ -43,6 +44,7 @@ def _config(args, cls):
 
 
 def _add_run_options(p: argparse.ArgumentParser, cls) -> None:
+    """The options of an experiment's config, and ``--config``."""
     add_options(p, cls)
     p.add_argument("--config", type=Path, help="TOML file of options; options typed here win")
 
@@ -139,10 +141,6 @@ def _run_learn(args) -> int:
 
 
 # -- estimate ----------------------------------------------------------------------------------
-def _setup_estimate(p: argparse.ArgumentParser) -> None:
-    _add_run_options(p, estimate.EstimateConfig)
-
-
 def _run_estimate(args) -> int:
     from estimation.compare import markdown_table
     cfg = _config(args, estimate.EstimateConfig)
@@ -154,10 +152,6 @@ def _run_estimate(args) -> int:
 
 
 # -- localize ----------------------------------------------------------------------------------
-def _setup_localize(p: argparse.ArgumentParser) -> None:
-    _add_run_options(p, localize.LocalizeConfig)
-
-
 def _run_localize(args) -> int:
     cfg = _config(args, localize.LocalizeConfig)
     result, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
@@ -170,10 +164,6 @@ def _run_localize(args) -> int:
 
 
 # -- identify ----------------------------------------------------------------------------------
-def _setup_identify(p: argparse.ArgumentParser) -> None:
-    _add_run_options(p, identify.IdentifyConfig)
-
-
 def _run_identify(args) -> int:
     cfg = _config(args, identify.IdentifyConfig)
     post, comparison, rrd = identify.run(cfg, out=args.out, stem=f"identify-{stamp()}", progress=progress_on(args))
@@ -279,11 +269,12 @@ COMMANDS = {
     "demo": (_setup_demo, _run_demo, "the main job: train Q-learning and SARSA on old_town, compare PF with "
                                      "KF and UKF on the cart, record everything"),
     "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
-    "estimate": (_setup_estimate, _run_estimate, "compare the particle filter with filterpy's Kalman filters on "
-                                                 "the cart"),
-    "localize": (_setup_localize, _run_localize, "HMM localisation of the maze robot: filter, smooth, Viterbi"),
-    "identify": (_setup_identify, _run_identify, "MCMC posterior of the cart's damping and sensor noise, and a KF "
-                                                 "tuned from it"),
+    "estimate": (partial(_add_run_options, cls=estimate.EstimateConfig), _run_estimate,
+                 "compare the particle filter with filterpy's Kalman filters on the cart"),
+    "localize": (partial(_add_run_options, cls=localize.LocalizeConfig), _run_localize,
+                 "HMM localisation of the maze robot: filter, smooth, Viterbi"),
+    "identify": (partial(_add_run_options, cls=identify.IdentifyConfig), _run_identify,
+                 "MCMC posterior of the cart's damping and sensor noise, and a KF tuned from it"),
     "replay": (_setup_replay, _run_replay, "summarise a recording in the terminal; --verify it, --export it"),
     "plot": (_setup_plot, _run_plot, "draw a PNG of a run from its recording (learning curves, estimator errors, "
                                      "localisation)"),
