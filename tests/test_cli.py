@@ -56,7 +56,7 @@ def test_every_run_subcommand_explains_its_options(cmd):
 
 
 def test_learn_help_shows_every_default():
-    out = _cli("learn", "--help").stdout
+    out = " ".join(_cli("learn", "--help").stdout.split())  # argparse wraps lines
     for flag, default in (("--alpha", "0.2"), ("--gamma", "0.95"), ("--episodes", "300"), ("--epsilon-end", "0.05"),
                           ("--algorithm", "q-learning"), ("--max-steps", "None")):
         assert flag in out and f"default: {default}" in out
