@@ -197,7 +197,7 @@ def _run_replay(args) -> int:
         written = rec.export(args.export, csv=args.csv)
         print(f"exported {len(written)} files to {args.export}")
     if args.verify:
-        verdict = verify(rec, args.mode)
+        verdict = verify(rec, args.mode, progress=progress_on(args))
         print(verdict)
         return EXIT[verdict.status]
     return 0

@@ -59,7 +59,9 @@ def _partial(rec: Recording) -> str | None:
     return None
 
 
-def verify(rec: Recording, mode: str = "full") -> Verdict:
+def verify(rec: Recording, mode: str = "full", *, progress: bool = False) -> Verdict:
+    """Re-run ``rec`` (``full``) or re-step its env (``actions``) and compare; ``progress`` shows
+    the re-run's bars."""
     if mode == "actions":
         try:
             diffs, steps = replay(rec)
@@ -88,7 +90,7 @@ def verify(rec: Recording, mode: str = "full") -> Verdict:
     if partial and shorten is not None:
         cfg = shorten(cfg, rec)  # the re-run's own config then differs: the metadata is not compared
     with tempfile.TemporaryDirectory(prefix="testbed-verify-") as tmp:
-        run(cfg, out=Path(tmp), stem="verify", metadata=extra)
+        run(cfg, out=Path(tmp), stem="verify", metadata=extra, progress=progress)
         again = read_recording(next(Path(tmp).glob("*.rrd")))
         ignore = (f"/{REPORT}",) + (("/meta/status", "/meta/json") if partial else ())
         diffs = diff(rec, again, ignore=ignore, prefix=partial is not None)
