@@ -39,6 +39,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .layouts import HEADINGS, MOVES, Layout, left_of, load_layout, right_of
+from .range_noise import BeamNoise
 from .render import OffscreenRenderer
 from .worlds import ROBOT, build_maze, went_unstable
 
@@ -76,6 +77,11 @@ class MazeEnv(gym.Env):
         reward_bump: float = -5.0,
         reward_goal: float = 100.0,
         n_rangefinders: int = 8,
+        range_sigma_hit: float = 0.0,
+        range_p_short: float = 0.0,
+        range_lambda_short: float = 1.0,
+        range_p_max: float = 0.0,
+        range_p_rand: float = 0.0,
         render_mode: str | None = None,
         width: int = 320,
         height: int = 240,
@@ -100,6 +106,13 @@ class MazeEnv(gym.Env):
         self.spec_mj = build_maze(self.layout, n_rangefinders=n_rangefinders)
         self.model = self.spec_mj.compile()
         self.data = mujoco.MjData(self.model)
+        # MuJoCo computes sensors inside mj_step before integrating: after a step, sensordata belongs
+        # to the state the step started from. So sensors stay off during the substeps (8 ray casts
+        # each saved) and are computed once, for the pose the step reports (see _sense).
+        flags = int(self.model.opt.disableflags)
+        self._flags_on = flags & ~int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        self._flags_off = flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        self.model.opt.disableflags = self._flags_off
         # Views into MjData stay valid for its lifetime; making them once saves a view per access.
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
         self._sensordata = self.data.sensordata
@@ -112,6 +125,10 @@ class MazeEnv(gym.Env):
 
         lay, s = self.layout, self.layout.cell_size
         self.range_max = math.hypot(lay.rows + 2, lay.cols + 2) * s
+        self.range_noise = BeamNoise(sigma_hit=range_sigma_hit, p_short=range_p_short,
+                                     lambda_short=range_lambda_short, p_max=range_p_max, p_rand=range_p_rand,
+                                     z_max=self.range_max)
+        self._exact_ranges = self.range_noise.exact
         n = n_rangefinders
         low = np.array([0.0, 0.0, -ROBOT["vmax"], -ROBOT["vmax"], -math.pi] + [0.0] * n)
         high = np.array([lay.cols * s, lay.rows * s, ROBOT["vmax"], ROBOT["vmax"], math.pi] + [self.range_max] * n)
@@ -134,8 +151,9 @@ class MazeEnv(gym.Env):
         mujoco.mj_resetData(m, d)
         d.qpos[0], d.qpos[1] = self.layout.cell_to_world(start)
         mujoco.mj_forward(m, d)
+        self._sense()
         self._cell, self._heading = start, 0.0
-        return self._obs(), {"cell": start}
+        return self._obs(), {"cell": start, "ranges": self._sensordata.copy()}
 
     def step(self, action):
         # The common cases (a Python or numpy integer in range) skip the full check.
@@ -172,9 +190,11 @@ class MazeEnv(gym.Env):
 
         # MuJoCo resets a diverging state (time back to 0) and only warns. The time tells, except when the
         # step began at time 0 and failed at once: then ask the warning counters.
+        self._sense()
         if d.time < t_before + 0.5 * self.dt or (t_before == 0.0 and went_unstable(d)):
             self._cell = self.layout.world_to_cell(*d.qpos[:2])
-            return self._obs(), 0.0, False, True, {"cell": self._cell, "move": a, "unstable": True}
+            return self._obs(), 0.0, False, True, {"cell": self._cell, "move": a, "unstable": True,
+                                                   "ranges": self._sensordata.copy()}
 
         obs, x, y = self._obs_xy()
         new = (self._rows - 1 - int(y // s), int(x // s))
@@ -189,7 +209,7 @@ class MazeEnv(gym.Env):
             reward = rewards["bump"]
         else:
             reward = rewards["move"]
-        return obs, reward, terminated, False, {"cell": new, "move": a}
+        return obs, reward, terminated, False, {"cell": new, "move": a, "ranges": self._sensordata.copy()}
 
     def render(self):
         if self._renderer is None:
@@ -202,6 +222,14 @@ class MazeEnv(gym.Env):
             self._renderer = None
 
     # -- helpers -----------------------------------------------------------------------------
+    def _sense(self) -> None:
+        """Kinematics and rangefinders for the current state (sensors are off inside mj_step)."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        m.opt.disableflags = self._flags_on
+        mujoco.mj_sensorPos(m, d)
+        m.opt.disableflags = self._flags_off
+
     def _obs(self) -> np.ndarray:
         return self._obs_xy()[0]
 
@@ -214,7 +242,7 @@ class MazeEnv(gym.Env):
         if not (-vmax <= vx <= vmax and -vmax <= vy <= vmax):
             vx, vy = min(max(vx, -vmax), vmax), min(max(vy, -vmax), vmax)
         obs = np.empty(self._n_obs)
-        obs[5:] = self._sensordata
+        obs[5:] = self._sensordata if self._exact_ranges else self.range_noise.sample(self._sensordata, self.np_random)
         obs[0], obs[1], obs[2], obs[3], obs[4] = x, y, vx, vy, _wrap(yaw)
         return obs, x, y
 
