@@ -185,6 +185,31 @@ def raw_step_rate(model: mujoco.MjModel, n: int = 20000) -> float:
     return n / ((perf() - t0) / 1e9)
 
 
+def sensor_modes(layout: str, moves: int, repeats: int, seed: int = 0) -> dict:
+    """µs per Maze-v0 move with the rangefinders computed in every substep (what mj_step does when
+    sensors are on: the old env) against once per move for the reported pose (the env now).
+    The same seeded moves in both; the env's Python is the same, so the difference is physics."""
+    actions = np.random.default_rng(seed).integers(1, 5, size=moves).tolist()
+
+    def run(every_substep: bool) -> float:
+        env = gym.make("testbed/Maze-v0", layout=layout).unwrapped
+        if every_substep:
+            env._flags_off = env._flags_on
+            env.model.opt.disableflags = env._flags_on
+            env._sense = lambda: None  # the readings mj_step left: those of the last substep's start
+        env.reset(seed=seed)
+        t0 = perf()
+        for a in actions:
+            env.step(a)
+        return (perf() - t0) / moves / 1e3
+
+    before, after = [], []
+    for _ in range(repeats):
+        before.append(run(True))
+        after.append(run(False))
+    return {"before": float(np.median(before)), "after": float(np.median(after))}
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=3000)
@@ -215,6 +240,13 @@ def main(argv: list[str] | None = None) -> int:
     for kw, r in rows:
         print(f"| {r['env']} | {kw} | {r['unwrapped_sps']:,.0f} | {r['make_sps']:,.0f} | {r['physics_us']:.1f} "
               f"| {r['overhead_us']:.2f} | {r['overhead_make_us']:.2f} | {r['overhead_insitu_us']:.2f} |")
+    print()
+    print("Maze-v0 rangefinders, µs per move (median): computed in every substep by mj_step (before) "
+          "against once, for the reported pose (now):")
+    for layout in ("old_town", "labyrinth"):
+        r = sensor_modes(layout, args.steps // 3, args.repeats)
+        print(f"  {layout:10s} before {r['before']:7.1f}   now {r['after']:7.1f}   "
+              f"({100 * (1 - r['after'] / r['before']):.1f}% less)")
     ref = next((r for _, r in rows if r["env"] == "InvertedPendulum-v5"), None)
     if ref:
         print()
