@@ -29,35 +29,51 @@ import sim  # noqa: F401
 perf = time.perf_counter_ns
 
 
+#: The MuJoCo calls an env makes that count as physics: stepping, and (Maze-v0) the kinematics and
+#: rangefinders it computes once per move for the reported pose.
+PHYSICS = ("mj_step", "mj_kinematics", "mj_sensorPos")
+
+
 class _Tap:
-    """Stands in for the ``mujoco`` module inside an env's module and records every ``mj_step``."""
+    """Stands in for the ``mujoco`` module inside an env's module and records every physics call,
+    with the state and the model's disable flags it started from."""
 
     def __init__(self, log: list):
         self._log = log
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        for name in PHYSICS:
+            setattr(self, name, self._tap(name))
 
-    def mj_step(self, m, d, nstep=1):
-        state = np.empty(mujoco.mj_stateSize(m, self._spec))
-        mujoco.mj_getState(m, d, state, self._spec)
-        self._log.append((state, nstep))
-        mujoco.mj_step(m, d, nstep=nstep)
+    def _tap(self, name):
+        real = getattr(mujoco, name)
+
+        def call(m, d, *args, **kw):
+            state = np.empty(mujoco.mj_stateSize(m, self._spec))
+            mujoco.mj_getState(m, d, state, self._spec)
+            self._log.append((name, state, int(m.opt.disableflags), args, kw))
+            real(m, d, *args, **kw)
+        return call
 
     def __getattr__(self, name):
         return getattr(mujoco, name)
 
 
 class _Stopwatch:
-    """Stands in for ``mujoco`` inside an env's module and times each ``mj_step`` where it runs."""
+    """Stands in for ``mujoco`` inside an env's module and times each physics call where it runs."""
 
     def __init__(self):
         self.ns = 0
         self.calls = 0
+        for name in PHYSICS:
+            setattr(self, name, self._timed(getattr(mujoco, name)))
 
-    def mj_step(self, m, d, nstep=1):
-        t0 = perf()
-        mujoco.mj_step(m, d, nstep=nstep)
-        self.ns += perf() - t0
-        self.calls += 1
+    def _timed(self, real):
+        def call(m, d, *args, **kw):
+            t0 = perf()
+            real(m, d, *args, **kw)
+            self.ns += perf() - t0
+            self.calls += 1
+        return call
 
     def __getattr__(self, name):
         return getattr(mujoco, name)
@@ -68,7 +84,7 @@ def _stopwatch_cost_ns() -> float:
     class _Null:
         def mj_step(self, m, d, nstep=1):
             pass
-    null, watch = _Null(), _Stopwatch()
+    null = _Null()
     n = 20000
     t0 = perf()
     for _ in range(n):
@@ -77,6 +93,7 @@ def _stopwatch_cost_ns() -> float:
     real = mujoco.mj_step
     try:  # the stopwatch around a no-op mj_step, for its own cost
         mujoco.mj_step = lambda m, d, nstep=1: None
+        watch = _Stopwatch()  # binds the no-op
         for _ in range(n):
             watch.mj_step(None, None, nstep=1)
     finally:
@@ -128,15 +145,20 @@ def _record_physics(env_id: str, kwargs: dict, actions: list, seed: int) -> tupl
 
 
 def _replay_ns(env: gym.Env, log: list) -> float:
-    """ns of the recorded mj_step calls, replayed from their recorded states (mj_setState not counted)."""
+    """ns of the recorded physics calls, replayed from their recorded states and flags (the
+    setting of state and flags not counted)."""
     m, d = env.model, env.data
     spec = mujoco.mjtState.mjSTATE_INTEGRATION
+    saved = int(m.opt.disableflags)
     total = 0
-    for state, nstep in log:
+    for name, state, flags, args, kw in log:
         mujoco.mj_setState(m, d, state, spec)
+        m.opt.disableflags = flags
+        fn = getattr(mujoco, name)
         t0 = perf()
-        mujoco.mj_step(m, d, nstep=nstep)
+        fn(m, d, *args, **kw)
         total += perf() - t0
+    m.opt.disableflags = saved
     return total
 
 

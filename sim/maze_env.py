@@ -112,7 +112,8 @@ class MazeEnv(gym.Env):
         flags = int(self.model.opt.disableflags)
         self._flags_on = flags & ~int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         self._flags_off = flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-        self.model.opt.disableflags = self._flags_off
+        self._opt = self.model.opt  # cached: each ``model.opt`` makes a new wrapper (~0.4 µs)
+        self._opt.disableflags = self._flags_off
         # Views into MjData stay valid for its lifetime; making them once saves a view per access.
         self._qpos, self._qvel, self._ctrl = self.data.qpos, self.data.qvel, self.data.ctrl
         self._sensordata = self.data.sensordata
@@ -224,11 +225,11 @@ class MazeEnv(gym.Env):
     # -- helpers -----------------------------------------------------------------------------
     def _sense(self) -> None:
         """Kinematics and rangefinders for the current state (sensors are off inside mj_step)."""
-        m, d = self.model, self.data
+        m, d, opt = self.model, self.data, self._opt
         mujoco.mj_kinematics(m, d)
-        m.opt.disableflags = self._flags_on
+        opt.disableflags = self._flags_on
         mujoco.mj_sensorPos(m, d)
-        m.opt.disableflags = self._flags_off
+        opt.disableflags = self._flags_off
 
     def _obs(self) -> np.ndarray:
         return self._obs_xy()[0]
