@@ -1,0 +1,164 @@
+"""Range-sensor models of the maze robot for Monte Carlo localisation: p(z | pose) for a cloud.
+
+Two models, one signature ``logpdf(particles, z) -> (N,)`` over poses ``(x, y, yaw)`` and the
+robot's ``n`` readings (beam k looks along ``yaw + 2πk/n``):
+
+- :class:`LikelihoodField` (the default of nav2's AMCL): each beam's end point is looked up in
+  a distance field of the walls, p(z_k) = z_hit N(d_k; 0, σ_hit²) + z_rand / z_max; readings at
+  z_max are skipped. Cheap, and smooth in the pose.
+- :class:`BeamModel`: the expected range of each beam comes from a :class:`RangeTable` cast
+  once with MuJoCo's own ray casting (``mujoco.batch.Batch.ray``) on the compiled maze, and the
+  reading is scored by the beam mixture of :class:`sim.range_noise.BeamNoise` — the model that
+  Maze-v0's noisy readings are drawn from.
+
+A pose inside a wall scores −inf. Example::
+
+    from estimation.range_models import WallMap, LikelihoodField
+    field = LikelihoodField(WallMap("labyrinth"))
+    loglik = field.logpdf(particles, obs[5:])
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import mujoco.batch
+import numpy as np
+from scipy.ndimage import distance_transform_edt
+
+from sim.layouts import Layout, load_layout
+from sim.range_noise import BeamNoise
+
+_LOG_2PI = math.log(2.0 * math.pi)
+
+
+def beam_angles(n: int) -> np.ndarray:
+    return 2.0 * math.pi * np.arange(n) / n
+
+
+class WallMap:
+    """The layout's walls as an occupancy grid of about ``resolution`` metres, and each point's
+    distance to the nearest wall (a Euclidean distance transform, exact to half a pixel)."""
+
+    def __init__(self, layout: str | Layout, resolution: float = 0.05, robot_radius: float = 0.3):
+        self.layout = lay = load_layout(layout)
+        s = lay.cell_size
+        k = max(1, round(s / resolution))
+        self.resolution = s / k
+        wall = np.array([[ch == "#" for ch in row] for row in lay.grid])
+        self.occupied = np.kron(wall, np.ones((k, k), dtype=bool))  # row 0 is the top (largest y)
+        self.height, self.width = self.occupied.shape
+        self.field = distance_transform_edt(~self.occupied) * self.resolution
+        self.robot_radius = float(robot_radius)
+        self.range_max = math.hypot(lay.rows + 2, lay.cols + 2) * s  # Maze-v0's z_max
+
+    def distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Distance (m) from each point to the nearest wall; 0 outside the map."""
+        col = np.floor(np.asarray(x) / self.resolution).astype(np.int64)
+        row = self.height - 1 - np.floor(np.asarray(y) / self.resolution).astype(np.int64)
+        inside = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
+        return np.where(inside, self.field[np.clip(row, 0, self.height - 1), np.clip(col, 0, self.width - 1)], 0.0)
+
+    def free(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Whether the robot's centre can be at each point (half its radius from any wall)."""
+        return self.distance(x, y) >= 0.5 * self.robot_radius
+
+
+class LikelihoodField:
+    """The likelihood-field model (see the module docstring), nav2's defaults."""
+
+    def __init__(self, walls: WallMap, *, z_hit: float = 0.5, z_rand: float = 0.5, sigma_hit: float = 0.2,
+                 n_beams: int = 8):
+        for name, v in (("z_hit", z_hit), ("z_rand", z_rand)):
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {v!r}")
+        if not (sigma_hit > 0 and math.isfinite(sigma_hit)):
+            raise ValueError(f"sigma_hit must be a number > 0, got {sigma_hit!r}")
+        self.walls, self.z_hit, self.z_rand, self.sigma_hit = walls, float(z_hit), float(z_rand), float(sigma_hit)
+        self.z_max = walls.range_max
+        self.angles = beam_angles(n_beams)
+        # log p of a beam ending at each pixel, computed once: an update is then one look-up per beam
+        self._log_field = np.log(self.beam_likelihood(walls.field)).ravel()
+        self._free = (walls.field >= 0.5 * walls.robot_radius).ravel()
+
+    def beam_likelihood(self, d: np.ndarray) -> np.ndarray:
+        """z_hit N(d; 0, σ_hit²) + z_rand / z_max for end-point distances ``d``."""
+        sig = self.sigma_hit
+        return self.z_hit * np.exp(-0.5 * (d / sig) ** 2 - 0.5 * _LOG_2PI) / sig + self.z_rand / self.z_max
+
+    def _pixel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat pixel index of each point, points off the map clamped to its border (a wall)."""
+        w = self.walls
+        inv = 1.0 / w.resolution
+        col = np.clip((x * inv).astype(np.int64), 0, w.width - 1)
+        row = np.clip((w.height - 1) - (y * inv).astype(np.int64), 0, w.height - 1)
+        return row * w.width + col
+
+    def logpdf(self, particles: np.ndarray, z) -> np.ndarray:
+        z = np.asarray(z, dtype=np.float64)
+        use = z < self.z_max
+        # cos(yaw + a_k) from cos yaw and sin yaw: two trig calls per particle, not two per beam
+        c, s = np.cos(particles[:, 2:3]), np.sin(particles[:, 2:3])
+        zc, zs = z[use] * np.cos(self.angles[use]), z[use] * np.sin(self.angles[use])
+        ends = self._pixel(particles[:, 0:1] + (c * zc - s * zs), particles[:, 1:2] + (s * zc + c * zs))
+        ll = self._log_field.take(ends).sum(axis=1)
+        inside = self._free.take(self._pixel(particles[:, 0], particles[:, 1]))
+        return np.where(inside, ll, -math.inf)
+
+
+class RangeTable:
+    """Expected ranges ``table[row, col, angle]`` on a grid of points and ray angles, cast with
+    MuJoCo (the robot's own geoms excluded), looked up at the nearest point and angle."""
+
+    def __init__(self, model: mujoco.MjModel, walls: WallMap, *, resolution: float = 0.1, n_angles: int = 180,
+                 height: float = 0.15, exclude_body: str = "robot"):
+        lay = walls.layout
+        self.resolution, self.n_angles = float(resolution), int(n_angles)
+        self.nx = int(math.ceil(lay.cols * lay.cell_size / resolution))
+        self.ny = int(math.ceil(lay.rows * lay.cell_size / resolution))
+        xs = (np.arange(self.nx) + 0.5) * resolution
+        ys = (np.arange(self.ny) + 0.5) * resolution
+        X, Y = np.meshgrid(xs, ys)  # [iy, ix]
+        theta = 2.0 * math.pi * np.arange(self.n_angles) / self.n_angles
+        self.table = np.full((self.ny, self.nx, self.n_angles), 0.0, dtype=np.float32)
+        inside = ~walls.occupied[np.clip(walls.height - 1 - (Y / walls.resolution).astype(int), 0, walls.height - 1),
+                                 np.clip((X / walls.resolution).astype(int), 0, walls.width - 1)]
+        iy, ix = np.nonzero(inside)
+        pnt = np.zeros((len(iy) * self.n_angles, 3))
+        pnt[:, 0] = np.repeat(X[iy, ix], self.n_angles)
+        pnt[:, 1] = np.repeat(Y[iy, ix], self.n_angles)
+        pnt[:, 2] = height
+        vec = np.zeros_like(pnt)
+        vec[:, 0] = np.tile(np.cos(theta), len(iy))
+        vec[:, 1] = np.tile(np.sin(theta), len(iy))
+        data = mujoco.MjData(model)
+        mujoco.mj_forward(model, data)
+        batch = mujoco.batch.Batch(model, 1)
+        body = model.body(exclude_body).id
+        dist, _ = batch.ray(pnt[None], vec[None], bodyexclude=body)
+        dist = np.where(dist[0] < 0, walls.range_max, dist[0])  # a miss: nothing within range
+        self.table[iy, ix] = dist.reshape(len(iy), self.n_angles)
+        self.cast = len(pnt)
+
+    def expected(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        ix = np.clip((np.asarray(x) / self.resolution).astype(np.int64), 0, self.nx - 1)
+        iy = np.clip((np.asarray(y) / self.resolution).astype(np.int64), 0, self.ny - 1)
+        k = np.rint(np.asarray(theta) * (self.n_angles / (2.0 * math.pi))).astype(np.int64) % self.n_angles
+        return self.table[iy, ix, k].astype(np.float64)
+
+
+class BeamModel:
+    """The beam model (see the module docstring) over a :class:`RangeTable`."""
+
+    def __init__(self, table: RangeTable, walls: WallMap, noise: BeamNoise, n_beams: int = 8):
+        if noise.exact:
+            raise ValueError("the beam model needs some noise (sigma_hit > 0 or a mixture weight)")
+        self.table, self.walls, self.noise = table, walls, noise
+        self.angles = beam_angles(n_beams)
+
+    def logpdf(self, particles: np.ndarray, z) -> np.ndarray:
+        theta = particles[:, 2:3] + self.angles
+        expected = self.table.expected(particles[:, 0:1], particles[:, 1:2], theta)
+        ll = self.noise.logpdf(np.asarray(z, dtype=np.float64)[None, :], expected).sum(axis=1)
+        return np.where(self.walls.free(particles[:, 0], particles[:, 1]), ll, -math.inf)
