@@ -1,0 +1,103 @@
+"""Monte Carlo localisation of the maze robot: the motion model, determinism, a small global run."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sim  # noqa: F401
+from estimation.mcl import MCL, MotionModel, sample_motion, sample_free
+from estimation.range_models import BeamModel, RangeTable, WallMap
+from sim.layouts import EAST, NORTH, WEST
+from sim.range_noise import BeamNoise
+
+EXACT = MotionModel(turn_free_sd=0, turn_blocked_sd=0, alpha1=0, alpha2=0, alpha3=0, alpha4=0, position_sd=0,
+                    blocked_position_sd=0)
+
+
+@pytest.fixture(scope="module")
+def walls():
+    return WallMap("labyrinth")
+
+
+def test_a_free_move_reaches_the_next_centre_and_a_blocked_one_the_wall(walls):
+    rng = np.random.default_rng(0)
+    # (5, 5) in the labyrinth: row 5 is "#...#...#.#", so east and west of col 5 are free
+    x, y = 5.5, walls.layout.rows - 1 - 5 + 0.5
+    p = np.array([[x, y, 0.0]])
+    east = sample_motion(p, EAST, rng, walls=walls, slip=0.0, model=EXACT)[0]
+    assert east[:2] == pytest.approx([6.5, y]) and east[2] == pytest.approx(0.95 * 0.0)
+    north = sample_motion(p, NORTH, rng, walls=walls, slip=0.0, model=EXACT)[0]
+    blocked = walls.layout.grid[4][5] == "#"
+    expected_y = y + (0.5 - walls.robot_radius if blocked else 1.0)
+    assert north[1] == pytest.approx(expected_y) and north[0] == pytest.approx(x)
+    share = 0.38 if blocked else 0.95
+    assert north[2] == pytest.approx(share * math.pi / 2)
+
+
+def test_slip_veers_left_and_right_half_the_time_each(walls):
+    rng = np.random.default_rng(1)
+    x, y = 5.5, walls.layout.rows - 1 - 5 + 0.5
+    p = np.tile([x, y, math.pi / 2], (20_000, 1))
+    out = sample_motion(p, NORTH, rng, walls=walls, slip=0.4, model=EXACT)
+    dx = np.round(out[:, 0] - x, 6)
+    # north as commanded (x unchanged) 60%; veered west (left) or east (right) 20% each
+    assert abs(np.mean(dx == 0) - 0.6) < 0.02 and abs(np.mean(dx < 0) - 0.2) < 0.02 and abs(np.mean(dx > 0) - 0.2) < 0.02
+    assert sample_motion(p[:3], 0, rng, walls=walls, slip=0.4).tolist() == p[:3].tolist()  # stay: no move
+
+
+def test_free_space_samples_are_free(walls):
+    poses = sample_free(walls, 5000, np.random.default_rng(2))
+    assert walls.free(poses[:, 0], poses[:, 1]).all()
+    assert np.all(np.abs(poses[:, 2]) <= math.pi)
+
+
+def _run(layout, seed, n, steps=40):
+    walls = WallMap(layout)
+    env = gym.make("testbed/Maze-v0", layout=layout, slip=0.2, range_sigma_hit=0.05, range_p_short=0.02,
+                   range_p_max=0.02, range_p_rand=0.02).unwrapped
+    table = RangeTable(env.model, walls)
+    sensor = BeamModel(table, walls, BeamNoise(sigma_hit=0.2, p_short=0.05, p_max=0.02, p_rand=0.05,
+                                               z_max=walls.range_max))
+    rng = np.random.default_rng(seed)
+    start = env.layout.free_cells[int(rng.integers(env.layout.n_free))]
+    obs, _ = env.reset(seed=seed, options={"start": start})
+    mcl = MCL(walls, n=n, slip=0.2, sensor=sensor, seed=seed)
+    mcl.update(obs[5:])
+    errors = []
+    for _ in range(steps):
+        a = int(rng.integers(1, 5))
+        obs, *_ = env.step(a)
+        mcl.predict(a)
+        mcl.update(obs[5:])
+        errors.append(math.hypot(*(mcl.pose[:2] - obs[:2])))
+    return np.array(errors), mcl
+
+
+def test_global_localisation_on_the_labyrinth():
+    """Small and seeded; the 20-seed figures are in the closing note and the benchmark to come."""
+    walls = WallMap("labyrinth")
+    start = sample_free(walls, 3000, np.random.default_rng(0))
+    assert len({(int(x), int(y)) for x, y in start[:, :2]}) > 0.9 * walls.layout.n_free  # it starts lost
+    found = 0
+    for seed in range(5):
+        errors, mcl = _run("labyrinth", seed, 3000)
+        found += bool(np.all(errors[-10:] < 0.5))
+    assert found >= 4
+
+
+def test_the_same_seed_gives_the_same_cloud():
+    _, a = _run("grid3x3", 3, 500, steps=8)
+    _, b = _run("grid3x3", 3, 500, steps=8)
+    assert a.pf.particles.tobytes() == b.pf.particles.tobytes()
+
+
+def test_the_estimate_is_the_heaviest_hypothesis_not_the_mean_between(walls):
+    a = np.tile([5.5, 5.5, 0.1], (60, 1))
+    b = np.tile([1.5, 1.5, 2.0], (40, 1))
+    mcl = MCL(walls, n=100, slip=0.2, init=np.vstack([a, b]), seed=0)
+    pose = mcl.pose
+    assert pose == pytest.approx([5.5, 5.5, 0.1])
+    mcl.pf.weights[:] = np.r_[np.full(60, 0.2 / 60), np.full(40, 0.8 / 40)]
+    assert mcl.pose == pytest.approx([1.5, 1.5, 2.0])
