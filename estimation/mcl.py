@@ -15,6 +15,16 @@ The state is the robot's pose ``(x, y, yaw)``. Each step:
 - **update**: a range model of :mod:`estimation.range_models` (the likelihood field by
   default) weights the particles; one inside a wall gets zero weight.
 
+Two options from *Probabilistic Robotics* (ch. 8):
+
+- :class:`KLD` sampling (Fox, 2003) draws particles, after the motion, until there are
+  enough for the occupied histogram bins: ``n = (k−1)/(2ε) (1 − 2/(9(k−1)) + √(2/(9(k−1))) z)³``
+  for k bins, with z the standard normal's quantile (``Φ⁻¹(0.99) = 2.326``; nav2 passes the raw
+  0.99 as z, a known quirk), between ``min_particles`` and ``max_particles``;
+- :class:`Recovery` (augmented MCL) keeps short- and long-term averages of the measurement
+  likelihood, w_fast and w_slow, and replaces each particle by a random free pose with
+  probability max(0, 1 − w_fast / w_slow): a kidnapped robot is found again.
+
 Recommended use::
 
     from estimation.mcl import MCL
@@ -56,6 +66,11 @@ class MotionModel:
     blocked_position_sd: float = 0.08
 
 
+def _normal_quantile(q: float) -> float:
+    from scipy.stats import norm
+    return float(norm.ppf(q))
+
+
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -93,6 +108,59 @@ def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, 
     return out
 
 
+Z_99 = 2.3263478740408408  # Φ⁻¹(0.99)
+
+
+def kld_count(k: int, epsilon: float = 0.05, z: float = Z_99) -> int:
+    """Particles enough for ``k`` occupied bins (Fox, 2003; see the module docstring)."""
+    if k <= 1:
+        return 1
+    a = 2.0 / (9.0 * (k - 1))
+    return int(math.ceil((k - 1) / (2.0 * epsilon) * (1.0 - a + math.sqrt(a) * z) ** 3))
+
+
+def kld_counts(k: np.ndarray, epsilon: float, z: float) -> np.ndarray:
+    """:func:`kld_count` over an array of bin counts."""
+    k = np.asarray(k, dtype=np.float64)
+    km1 = np.maximum(k - 1.0, 1.0)
+    a = 2.0 / (9.0 * km1)
+    n = np.ceil(km1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3)
+    return np.where(k <= 1, 1, n).astype(np.int64)
+
+
+@dataclass(frozen=True)
+class KLD:
+    """KLD-sampling settings: error bound, quantile, histogram bin sizes, particle limits."""
+
+    epsilon: float = 0.05
+    quantile: float = 0.99
+    bin_xy: float = 0.5
+    bin_yaw: float = math.radians(10.0)
+    min_particles: int = 500
+    max_particles: int = 20_000
+
+    def __post_init__(self):
+        if not 0 < self.epsilon < 1 or not 0.5 < self.quantile < 1:
+            raise ValueError(f"KLD epsilon must be in (0, 1) and quantile in (0.5, 1), got {self.epsilon}, "
+                             f"{self.quantile}")
+        if not 1 <= self.min_particles <= self.max_particles:
+            raise ValueError(f"KLD needs 1 <= min_particles <= max_particles, got {self.min_particles}, "
+                             f"{self.max_particles}")
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """Augmented MCL: the rates of the long- and short-term likelihood averages (α_slow < α_fast)."""
+
+    alpha_slow: float = 0.001
+    alpha_fast: float = 0.1
+
+    def __post_init__(self):
+        if not 0 < self.alpha_slow < self.alpha_fast <= 1:
+            raise ValueError(f"recovery needs 0 < alpha_slow < alpha_fast <= 1, got {self.alpha_slow}, "
+                             f"{self.alpha_fast}")
+
+
 def sample_free(walls: WallMap, n: int, rng: np.random.Generator) -> np.ndarray:
     """``n`` poses uniform over the free cells (their inner 60%), uniform yaw."""
     lay = walls.layout
@@ -109,22 +177,70 @@ class MCL:
 
     def __init__(self, walls: WallMap, *, n: int, slip: float, sensor=None, motion: MotionModel = MotionModel(),
                  init: np.ndarray | None = None, resample: str = "systematic", ess_threshold: float = 0.5,
+                 kld: KLD | None = None, recovery: Recovery | None = None,
                  seed: int | np.random.Generator | None = None):
-        rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-        self.walls, self.slip, self.motion = walls, float(slip), motion
+        self.rng = rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+        self.walls, self.slip, self.motion, self.kld, self.recovery = walls, float(slip), motion, kld, recovery
         self.sensor = sensor if sensor is not None else LikelihoodField(walls)
+        self.resample_name = resample
+        # with KLD, predict() resamples every step; the filter's own ESS rule then never fires
+        self.ess_threshold = 1e-12 if kld is not None else ess_threshold
         particles = sample_free(walls, n, rng) if init is None else np.array(init, dtype=np.float64)
-        self.pf = ParticleFilter(particles, self._transition, self.sensor.logpdf, resample=resample,
-                                 ess_threshold=ess_threshold, seed=rng)
+        self.pf = self._filter(particles)
+        self.log_w_slow = self.log_w_fast = None
+        self.injected = 0  # random poses injected at the last update
+
+    def _filter(self, particles: np.ndarray) -> ParticleFilter:
+        return ParticleFilter(particles, self._transition, self.sensor.logpdf, resample=self.resample_name,
+                              ess_threshold=self.ess_threshold, seed=self.rng)
 
     def _transition(self, particles, action, rng):
         return sample_motion(particles, int(action), rng, walls=self.walls, slip=self.slip, model=self.motion)
 
+    @property
+    def n(self) -> int:
+        return self.pf.N
+
     def predict(self, action: int) -> None:
-        self.pf.predict(action)
+        if self.kld is None:
+            self.pf.predict(action)
+            return
+        # KLD: candidates drawn from the weighted set (in random order), moved, kept until enough
+        k, rng = self.kld, self.rng
+        idx = self.pf.resample_fn(self.pf.weights, rng, k.max_particles)
+        moved = self._transition(self.pf.particles[rng.permutation(idx)], action, rng)
+        keys = (np.floor(moved[:, 0] / k.bin_xy).astype(np.int64) * 1_000_003
+                + np.floor(moved[:, 1] / k.bin_xy).astype(np.int64)) * 1_000 \
+            + np.floor((moved[:, 2] + math.pi) / k.bin_yaw).astype(np.int64)
+        first = np.zeros(len(keys), dtype=bool)
+        first[np.unique(keys, return_index=True)[1]] = True
+        bins = np.cumsum(first)
+        need = np.maximum(kld_counts(bins, k.epsilon, _normal_quantile(k.quantile)), k.min_particles)
+        enough = np.nonzero(np.arange(1, len(bins) + 1) >= need)[0]
+        m = int(enough[0]) + 1 if len(enough) else len(bins)
+        self.pf = self._filter(moved[:m].copy())
 
     def update(self, ranges) -> None:
-        self.pf.update(ranges)
+        pf = self.pf
+        pf.update(ranges)
+        self.injected = 0
+        if self.recovery is None or not math.isfinite(pf.log_likelihood):
+            return
+        r = self.recovery
+        ll = pf.log_likelihood  # log of the average likelihood under the previous weights
+        if self.log_w_slow is None:
+            self.log_w_slow = self.log_w_fast = ll
+        else:
+            self.log_w_slow = float(np.logaddexp(math.log1p(-r.alpha_slow) + self.log_w_slow, math.log(r.alpha_slow) + ll))
+            self.log_w_fast = float(np.logaddexp(math.log1p(-r.alpha_fast) + self.log_w_fast, math.log(r.alpha_fast) + ll))
+        p = max(0.0, 1.0 - math.exp(self.log_w_fast - self.log_w_slow))
+        if p > 0.0:
+            if not pf.resampled:
+                pf.resample()  # injection replaces particles of equal weight
+            swap = self.rng.random(pf.N) < p
+            self.injected = int(swap.sum())
+            if self.injected:
+                pf.particles[swap] = sample_free(self.walls, self.injected, self.rng)
 
     @property
     def pose(self) -> np.ndarray:

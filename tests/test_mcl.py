@@ -101,3 +101,65 @@ def test_the_estimate_is_the_heaviest_hypothesis_not_the_mean_between(walls):
     assert pose == pytest.approx([5.5, 5.5, 0.1])
     mcl.pf.weights[:] = np.r_[np.full(60, 0.2 / 60), np.full(40, 0.8 / 40)]
     assert mcl.pose == pytest.approx([1.5, 1.5, 2.0])
+
+
+def test_kld_count_matches_the_formula_by_hand():
+    from estimation.mcl import Z_99, KLD, kld_count, kld_counts
+    # k = 2: (1 / 0.1) (1 - 2/9 + sqrt(2/9) 2.3263)^3 = 10 * 1.87448^3 = 65.86 -> 66
+    assert kld_count(2) == 66 and kld_count(10) == 217 and kld_count(100) == 1347 and kld_count(1000) == 11060
+    assert kld_count(1) == 1 and Z_99 == pytest.approx(2.3263478740408408)
+    assert kld_counts(np.array([1, 2, 10, 100, 1000]), 0.05, Z_99).tolist() == [1, 66, 217, 1347, 11060]
+    assert kld_count(100, z=0.99) < kld_count(100)  # nav2's raw 0.99 asks for far fewer particles
+    with pytest.raises(ValueError, match="min_particles <= max_particles"):
+        KLD(min_particles=10, max_particles=5)
+
+
+def test_kld_uses_fewer_particles_once_the_robot_is_found(walls):
+    from estimation.mcl import KLD
+    errors, mcl = _run_with("labyrinth", 0, dict(n=20_000, kld=KLD()))
+    assert mcl.n < 5000 and np.all(errors[-10:] < 0.5)
+
+
+def test_recovery_injects_random_poses_when_the_likelihood_falls(walls):
+    from estimation.mcl import Recovery
+    truth = np.array([5.5, walls.layout.rows - 1 - 5 + 0.5, 0.0])
+    mcl = MCL(walls, n=400, slip=0.0, init=np.tile(truth, (400, 1)), recovery=Recovery(0.001, 0.5), seed=0)
+    good = np.array([2.5, 0.707, 0.5, 0.707, 0.5, 0.707, 2.5, 0.707])  # what the robot sees at (5, 5)
+    for _ in range(5):
+        mcl.update(good)
+    assert mcl.injected == 0
+    mcl.update(np.full(8, 0.05))  # a reading the cloud cannot explain: w_fast drops below w_slow
+    assert mcl.injected > 0
+    spread = np.ptp(mcl.pf.particles[:, :2], axis=0)
+    assert spread.min() > 3.0  # injected poses lie all over the maze
+
+
+def _run_with(layout, seed, kw, steps=40):
+    walls = WallMap(layout)
+    env = gym.make("testbed/Maze-v0", layout=layout, slip=0.2, range_sigma_hit=0.05, range_p_short=0.02,
+                   range_p_max=0.02, range_p_rand=0.02).unwrapped
+    sensor = BeamModel(RangeTable(env.model, walls), walls,
+                       BeamNoise(sigma_hit=0.2, p_short=0.05, p_max=0.02, p_rand=0.05, z_max=walls.range_max))
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed, options={"start": env.layout.free_cells[int(rng.integers(env.layout.n_free))]})
+    mcl = MCL(walls, slip=0.2, sensor=sensor, seed=seed, **kw)
+    mcl.update(obs[5:])
+    errors = []
+    for _ in range(steps):
+        a = int(rng.integers(1, 5))
+        obs, *_ = env.step(a)
+        mcl.predict(a)
+        mcl.update(obs[5:])
+        errors.append(math.hypot(*(mcl.pose[:2] - obs[:2])))
+    return np.array(errors), mcl
+
+
+def test_kld_keeps_an_unbiased_share_of_each_hypothesis(walls):
+    from estimation.mcl import KLD
+    a = np.tile([5.5, 5.5, 0.0], (5000, 1))
+    b = np.tile([1.5, 1.5, 0.0], (5000, 1))
+    mcl = MCL(walls, n=10_000, slip=0.0, init=np.vstack([a, b]), kld=KLD(min_particles=600, max_particles=10_000),
+              seed=0)
+    mcl.predict(0)  # stay: the candidates are the resampled set itself, in random order
+    share = np.mean(mcl.pf.particles[:, 0] > 5.0)
+    assert 600 <= mcl.n < 10_000 and 0.4 < share < 0.6
