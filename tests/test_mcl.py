@@ -54,25 +54,7 @@ def test_free_space_samples_are_free(walls):
 
 
 def _run(layout, seed, n, steps=40):
-    walls = WallMap(layout)
-    env = gym.make("testbed/Maze-v0", layout=layout, slip=0.2, range_sigma_hit=0.05, range_p_short=0.02,
-                   range_p_max=0.02, range_p_rand=0.02).unwrapped
-    table = RangeTable(env.model, walls)
-    sensor = BeamModel(table, walls, BeamNoise(sigma_hit=0.2, p_short=0.05, p_max=0.02, p_rand=0.05,
-                                               z_max=walls.range_max))
-    rng = np.random.default_rng(seed)
-    start = env.layout.free_cells[int(rng.integers(env.layout.n_free))]
-    obs, _ = env.reset(seed=seed, options={"start": start})
-    mcl = MCL(walls, n=n, slip=0.2, sensor=sensor, seed=seed)
-    mcl.update(obs[5:])
-    errors = []
-    for _ in range(steps):
-        a = int(rng.integers(1, 5))
-        obs, *_ = env.step(a)
-        mcl.predict(a)
-        mcl.update(obs[5:])
-        errors.append(math.hypot(*(mcl.pose[:2] - obs[:2])))
-    return np.array(errors), mcl
+    return _run_with(layout, seed, dict(n=n), steps)
 
 
 def test_global_localisation_on_the_labyrinth():
