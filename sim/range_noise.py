@@ -89,9 +89,12 @@ class BeamNoise:
             dens += self.p_short * short
         if self.p_rand:
             dens += self.p_rand / self.z_max
-        mass = self.p_max + (self.p_hit * _normal_sf(self.z_max, zt, self.sigma_hit) if self.sigma_hit else 0.0)
         with np.errstate(divide="ignore"):
-            return np.where(at_max, np.log(mass), np.log(dens))
+            out = np.array(np.log(dens), dtype=np.float64)
+            if at_max.any():  # the point mass: no echo, or a hit clipped to z_max (rare: only there)
+                hits = self.p_hit * _normal_sf(self.z_max, zt[at_max], self.sigma_hit) if self.sigma_hit else 0.0
+                out[at_max] = np.log(self.p_max + hits)
+        return out
 
 
 def _normal_sf(x: float, mu: np.ndarray, sigma: float) -> np.ndarray:
