@@ -95,6 +95,7 @@ class RecordRun(gym.Wrapper):
         self._table = recorder.table(layout)  # columns in the order step() appends them
         self._scalar_action = not env.action_space.shape
         self._scalar_obs = not env.observation_space.shape
+        self._flat_obs = len(env.observation_space.shape or ()) == 1
         if self.data is not None:
             self._qpos, self._qvel = self.data.qpos, self.data.qvel
         recorder.flush()  # the world's description before its first step, for cut copies
@@ -127,6 +128,8 @@ class RecordRun(gym.Wrapper):
         vals.append(self._return)
         if self._scalar_obs:
             vals.append(float(obs))
+        elif self._flat_obs and type(obs) is np.ndarray:
+            vals += obs.tolist()
         else:
             vals += np.ravel(obs).tolist()
         vals.append(float(terminated))

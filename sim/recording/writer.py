@@ -103,7 +103,9 @@ class StepTable:
     def row(self, *times: float) -> np.ndarray:
         """The next row to fill (a view into the table), stamped with ``times``."""
         i = self.n
-        self.times[i] = times
+        t = self.times[i]
+        for j, v in enumerate(times):  # element by element: cheaper than a row from a tuple
+            t[j] = v
         self.n = i + 1
         return self.data[i]
 
