@@ -12,7 +12,6 @@ N = 10,000.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import _isolate  # noqa: F401  (keeps bench/ off the import path)
@@ -46,12 +45,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     table = RangeTable(env.model, walls)
     t_table = time.perf_counter() - t0
-    rng = np.random.default_rng(0)
-    cells = np.array(walls.layout.free_cells)
-    pick = cells[rng.integers(len(cells), size=args.particles)]
-    particles = np.column_stack([pick[:, 1] + rng.uniform(0.2, 0.8, args.particles),
-                                 walls.layout.rows - 1 - pick[:, 0] + rng.uniform(0.2, 0.8, args.particles),
-                                 rng.uniform(-math.pi, math.pi, args.particles)])
+    particles = walls.sample_free(args.particles, np.random.default_rng(0))
     z = obs[5:]
     field = LikelihoodField(walls)
     beam = BeamModel(table, walls, BeamNoise(sigma_hit=0.05, p_short=0.05, p_max=0.02, p_rand=0.02,

@@ -33,7 +33,7 @@ from scipy.stats import chi2
 from tqdm import tqdm
 
 from .baselines import BASELINES, innovation_stats
-from .cart import CartProblem, CartRun, get_scenario
+from .cart import CartProblem, CartRun, Scenario, get_scenario
 from .particle_filter import ParticleFilter
 
 FILTERS = ("kf", "ekf", "ukf", "pf")
@@ -89,9 +89,9 @@ def make_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int 
     return BASELINES[name](problem.assumed, problem.sensor, problem.Q, run.x0_mean, run.P0)
 
 
-def applicable(name: str, problem: CartProblem) -> bool:
+def applicable(name: str, scenario: str | Scenario) -> bool:
     """The linear KF needs a linear sensor; the others take any."""
-    return name != "kf" or problem.scenario.sensor in ("gaussian", "outliers")
+    return name != "kf" or get_scenario(scenario).sensor in ("gaussian", "outliers")
 
 
 @dataclass
@@ -210,7 +210,7 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
             sc = dataclasses.replace(sc, steps=int(steps))
         problems[sc.name] = CartProblem(sc)
         for f in filters:
-            if applicable(f, problems[sc.name]):
+            if applicable(f, sc):
                 for n in (particles if f == "pf" else [None]):
                     jobs.append((sc.name, f, n))
     runs = {name: prob.simulate(seeds) for name, prob in problems.items()}

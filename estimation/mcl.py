@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
 
@@ -64,11 +65,6 @@ class MotionModel:
     alpha4: float = 0.001  # translation noise from rotation
     position_sd: float = 0.03  # where the servo leaves the robot around its target (m)
     blocked_position_sd: float = 0.08
-
-
-def _normal_quantile(q: float) -> float:
-    from scipy.stats import norm
-    return float(norm.ppf(q))
 
 
 def _wrap(a: np.ndarray) -> np.ndarray:
@@ -111,21 +107,18 @@ def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, 
 Z_99 = 2.3263478740408408  # Φ⁻¹(0.99)
 
 
-def kld_count(k: int, epsilon: float = 0.05, z: float = Z_99) -> int:
-    """Particles enough for ``k`` occupied bins (Fox, 2003; see the module docstring)."""
-    if k <= 1:
-        return 1
-    a = 2.0 / (9.0 * (k - 1))
-    return int(math.ceil((k - 1) / (2.0 * epsilon) * (1.0 - a + math.sqrt(a) * z) ** 3))
-
-
 def kld_counts(k: np.ndarray, epsilon: float, z: float) -> np.ndarray:
-    """:func:`kld_count` over an array of bin counts."""
+    """Particles enough for each of an array of occupied-bin counts (Fox, 2003)."""
     k = np.asarray(k, dtype=np.float64)
     km1 = np.maximum(k - 1.0, 1.0)
     a = 2.0 / (9.0 * km1)
     n = np.ceil(km1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3)
     return np.where(k <= 1, 1, n).astype(np.int64)
+
+
+def kld_count(k: int, epsilon: float = 0.05, z: float = Z_99) -> int:
+    """Particles enough for ``k`` occupied bins (Fox, 2003; see the module docstring)."""
+    return int(kld_counts(np.array([k]), epsilon, z)[0])
 
 
 @dataclass(frozen=True)
@@ -138,6 +131,11 @@ class KLD:
     bin_yaw: float = math.radians(10.0)
     min_particles: int = 500
     max_particles: int = 20_000
+
+    @property
+    def z(self) -> float:
+        """The standard normal's ``quantile`` (2.326 for 0.99)."""
+        return NormalDist().inv_cdf(self.quantile)
 
     def __post_init__(self):
         if not 0 < self.epsilon < 1 or not 0.5 < self.quantile < 1:
@@ -161,17 +159,6 @@ class Recovery:
                              f"{self.alpha_fast}")
 
 
-def sample_free(walls: WallMap, n: int, rng: np.random.Generator) -> np.ndarray:
-    """``n`` poses uniform over the free cells (their inner 60%), uniform yaw."""
-    lay = walls.layout
-    cells = np.array(lay.free_cells)
-    pick = cells[rng.integers(len(cells), size=n)]
-    s = lay.cell_size
-    return np.column_stack([(pick[:, 1] + rng.uniform(0.2, 0.8, n)) * s,
-                            (lay.rows - 1 - pick[:, 0] + rng.uniform(0.2, 0.8, n)) * s,
-                            rng.uniform(-math.pi, math.pi, n)])
-
-
 class MCL:
     """Monte Carlo localisation (see the module docstring); ``init`` poses, or global when None."""
 
@@ -185,7 +172,7 @@ class MCL:
         self.resample_name = resample
         # with KLD, predict() resamples every step; the filter's own ESS rule then never fires
         self.ess_threshold = 1e-12 if kld is not None else ess_threshold
-        particles = sample_free(walls, n, rng) if init is None else np.array(init, dtype=np.float64)
+        particles = walls.sample_free(n, rng) if init is None else np.array(init, dtype=np.float64)
         self.pf = self._filter(particles)
         self.log_w_slow = self.log_w_fast = None
         self.injected = 0  # random poses injected at the last update
@@ -215,7 +202,7 @@ class MCL:
         first = np.zeros(len(keys), dtype=bool)
         first[np.unique(keys, return_index=True)[1]] = True
         bins = np.cumsum(first)
-        need = np.maximum(kld_counts(bins, k.epsilon, _normal_quantile(k.quantile)), k.min_particles)
+        need = np.maximum(kld_counts(bins, k.epsilon, k.z), k.min_particles)
         enough = np.nonzero(np.arange(1, len(bins) + 1) >= need)[0]
         m = int(enough[0]) + 1 if len(enough) else len(bins)
         self.pf = self._filter(moved[:m].copy())
@@ -240,7 +227,7 @@ class MCL:
             swap = self.rng.random(pf.N) < p
             self.injected = int(swap.sum())
             if self.injected:
-                pf.particles[swap] = sample_free(self.walls, self.injected, self.rng)
+                pf.particles[swap] = self.walls.sample_free(self.injected, self.rng)
 
     @property
     def pose(self) -> np.ndarray:

@@ -51,18 +51,42 @@ class WallMap:
         self.height, self.width = self.occupied.shape
         self.field = distance_transform_edt(~self.occupied) * self.resolution
         self.robot_radius = float(robot_radius)
+        self.free_pixels = (self.field >= 0.5 * self.robot_radius).ravel()  # see free()
         self.range_max = math.hypot(lay.rows + 2, lay.cols + 2) * s  # Maze-v0's z_max
+
+    def pixel(self, x: np.ndarray, y: np.ndarray, *, inside: bool = True):
+        """The flat pixel index of each point, clamped to the map, and (``inside=True``) whether the
+        point is on the map. Without the mask it is the hot path of the likelihood field: truncation
+        instead of floor gives the same clamped index."""
+        inv = 1.0 / self.resolution
+        if not inside:
+            col = np.clip((x * inv).astype(np.int64), 0, self.width - 1)
+            row = np.clip((self.height - 1) - (y * inv).astype(np.int64), 0, self.height - 1)
+            return row * self.width + col
+        col = np.floor(np.asarray(x) * inv).astype(np.int64)
+        row = self.height - 1 - np.floor(np.asarray(y) * inv).astype(np.int64)
+        on = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
+        return np.clip(row, 0, self.height - 1) * self.width + np.clip(col, 0, self.width - 1), on
 
     def distance(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Distance (m) from each point to the nearest wall; 0 outside the map."""
-        col = np.floor(np.asarray(x) / self.resolution).astype(np.int64)
-        row = self.height - 1 - np.floor(np.asarray(y) / self.resolution).astype(np.int64)
-        inside = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
-        return np.where(inside, self.field[np.clip(row, 0, self.height - 1), np.clip(col, 0, self.width - 1)], 0.0)
+        i, inside = self.pixel(x, y)
+        return np.where(inside, self.field.ravel().take(i), 0.0)
 
     def free(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Whether the robot's centre can be at each point (half its radius from any wall)."""
-        return self.distance(x, y) >= 0.5 * self.robot_radius
+        i, inside = self.pixel(x, y)
+        return inside & self.free_pixels.take(i)
+
+    def sample_free(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` poses uniform over the free cells (their inner 60%), with uniform yaw."""
+        lay = self.layout
+        cells = np.array(lay.free_cells)
+        pick = cells[rng.integers(len(cells), size=n)]
+        s = lay.cell_size
+        return np.column_stack([(pick[:, 1] + rng.uniform(0.2, 0.8, n)) * s,
+                                (lay.rows - 1 - pick[:, 0] + rng.uniform(0.2, 0.8, n)) * s,
+                                rng.uniform(-math.pi, math.pi, n)])
 
 
 class LikelihoodField:
@@ -80,20 +104,11 @@ class LikelihoodField:
         self.angles = beam_angles(n_beams)
         # log p of a beam ending at each pixel, computed once: an update is then one look-up per beam
         self._log_field = np.log(self.beam_likelihood(walls.field)).ravel()
-        self._free = (walls.field >= 0.5 * walls.robot_radius).ravel()
 
     def beam_likelihood(self, d: np.ndarray) -> np.ndarray:
         """z_hit N(d; 0, σ_hit²) + z_rand / z_max for end-point distances ``d``."""
         sig = self.sigma_hit
         return self.z_hit * np.exp(-0.5 * (d / sig) ** 2 - 0.5 * _LOG_2PI) / sig + self.z_rand / self.z_max
-
-    def _pixel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """Flat pixel index of each point, points off the map clamped to its border (a wall)."""
-        w = self.walls
-        inv = 1.0 / w.resolution
-        col = np.clip((x * inv).astype(np.int64), 0, w.width - 1)
-        row = np.clip((w.height - 1) - (y * inv).astype(np.int64), 0, w.height - 1)
-        return row * w.width + col
 
     def logpdf(self, particles: np.ndarray, z) -> np.ndarray:
         z = np.asarray(z, dtype=np.float64)
@@ -101,10 +116,11 @@ class LikelihoodField:
         # cos(yaw + a_k) from cos yaw and sin yaw: two trig calls per particle, not two per beam
         c, s = np.cos(particles[:, 2:3]), np.sin(particles[:, 2:3])
         zc, zs = z[use] * np.cos(self.angles[use]), z[use] * np.sin(self.angles[use])
-        ends = self._pixel(particles[:, 0:1] + (c * zc - s * zs), particles[:, 1:2] + (s * zc + c * zs))
+        # an end point off the map is clamped to its border, a wall: as if it hit one
+        ends = self.walls.pixel(particles[:, 0:1] + (c * zc - s * zs), particles[:, 1:2] + (s * zc + c * zs),
+                                inside=False)
         ll = self._log_field.take(ends).sum(axis=1)
-        inside = self._free.take(self._pixel(particles[:, 0], particles[:, 1]))
-        return np.where(inside, ll, -math.inf)
+        return np.where(self.walls.free(particles[:, 0], particles[:, 1]), ll, -math.inf)
 
 
 class RangeTable:
@@ -122,9 +138,8 @@ class RangeTable:
         X, Y = np.meshgrid(xs, ys)  # [iy, ix]
         theta = 2.0 * math.pi * np.arange(self.n_angles) / self.n_angles
         self.table = np.full((self.ny, self.nx, self.n_angles), 0.0, dtype=np.float32)
-        inside = ~walls.occupied[np.clip(walls.height - 1 - (Y / walls.resolution).astype(int), 0, walls.height - 1),
-                                 np.clip((X / walls.resolution).astype(int), 0, walls.width - 1)]
-        iy, ix = np.nonzero(inside)
+        pix, _ = walls.pixel(X, Y)
+        iy, ix = np.nonzero(~walls.occupied.ravel().take(pix))  # rays from points in free space only
         pnt = np.zeros((len(iy) * self.n_angles, 3))
         pnt[:, 0] = np.repeat(X[iy, ix], self.n_angles)
         pnt[:, 1] = np.repeat(Y[iy, ix], self.n_angles)

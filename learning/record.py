@@ -31,8 +31,6 @@ from .agents import TabularAgent
 from .train import EvalResult
 
 EPISODES, EVAL, Q_TABLE, POLICY = "episodes", "learning/eval", "learning/q", "world/policy"
-#: Entities written once the run is over: an interrupted run has none of them.
-FINAL = (EVAL, Q_TABLE, POLICY)
 
 
 def episode_logger(recorder: Recorder, agent: TabularAgent):

@@ -19,7 +19,7 @@ from sim.layouts import shipped_layouts
 from sim.recording import RecordingError, read_recording
 
 from . import estimate, identify, learn, localize
-from .config import ConfigError, add_options, from_sources, load_toml
+from .config import add_options, from_sources, load_toml
 from .errors import CliError
 
 
@@ -284,4 +284,3 @@ COMMANDS = {
 }
 #: Subcommands that write into --out.
 WRITES = ("demo", "learn", "estimate", "localize", "identify")
-__all__ = ["COMMANDS", "WRITES", "ConfigError"]

@@ -118,21 +118,12 @@ def check_value(f, value, name: str) -> Any:
     return _check_scalar(value, m["kind"], m, name)
 
 
-def validate(cfg) -> None:
-    """Check every field of a config made in code (or read back from a recording)."""
-    for f in _fields(type(cfg)):
-        setattr(cfg, f.name, check_value(f, getattr(cfg, f.name), f.name))
-    check = getattr(cfg, "check", None)
-    if check is not None:
-        check()
-
-
 def to_dict(cfg) -> dict:
     return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg)}
 
 
-def from_dict(cls, data: dict, source: str = "config"):
-    """A config from a dict (a TOML file, a recording's metadata); unknown keys are errors."""
+def _file_values(cls, data: dict, source) -> dict[str, Any]:
+    """A dict's values for ``cls``, each checked; unknown keys are errors naming ``source``."""
     known = {f.name: f for f in _fields(cls)}
     values = {}
     for key, value in data.items():
@@ -140,11 +131,20 @@ def from_dict(cls, data: dict, source: str = "config"):
         if f is None:
             raise ConfigError(f"{source}: unknown key {key!r} (known: {', '.join(sorted(known))})")
         values[f.name] = check_value(f, value, f"{source}: {key}")
+    return values
+
+
+def _build(cls, values: dict):
     cfg = cls(**values)
     check = getattr(cfg, "check", None)
     if check is not None:
         check()
     return cfg
+
+
+def from_dict(cls, data: dict, source: str = "config"):
+    """A config from a dict (a TOML file, a recording's metadata); unknown keys are errors."""
+    return _build(cls, _file_values(cls, data, source))
 
 
 def load_toml(path: Path) -> dict:
@@ -203,18 +203,8 @@ def add_options(parser: argparse.ArgumentParser, cls) -> None:
 
 def from_sources(cls, args: argparse.Namespace, file_data: dict | None = None, file_path: Path | None = None):
     """defaults < ``file_data`` (a TOML table, from ``file_path``) < options typed in ``args``."""
-    known = {f.name: f for f in _fields(cls)}
-    values: dict[str, Any] = {}
-    for key, value in (file_data or {}).items():
-        f = known.get(key.replace("-", "_"))
-        if f is None:
-            raise ConfigError(f"{file_path}: unknown key {key!r} (known: {', '.join(sorted(known))})")
-        values[f.name] = check_value(f, value, f"{file_path}: {key}")
-    for name, f in known.items():
-        if f.metadata["cli"] and hasattr(args, name):
-            values[name] = check_value(f, getattr(args, name), _flag(f))
-    cfg = cls(**values)
-    check = getattr(cfg, "check", None)
-    if check is not None:
-        check()
-    return cfg
+    values = _file_values(cls, file_data or {}, file_path)
+    for f in _fields(cls):
+        if f.metadata["cli"] and hasattr(args, f.name):
+            values[f.name] = check_value(f, getattr(args, f.name), _flag(f))
+    return _build(cls, values)

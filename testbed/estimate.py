@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from estimation.cart import SCENARIOS
-from estimation.compare import FILTERS, CompareResult, compare, markdown_table
+from estimation.compare import FILTERS, CompareResult, applicable, compare, markdown_table
 from estimation.record import log_comparison
 from estimation.resampling import SCHEMES
 from sim.recording import Recorder, claim_path
@@ -41,10 +41,9 @@ class EstimateConfig:
 
     def check(self) -> None:
         for name in self.scenarios:
-            problem_sensor = SCENARIOS[name].sensor
-            if not any(f != "kf" or problem_sensor in ("gaussian", "outliers") for f in self.filters):
+            if not any(applicable(f, name) for f in self.filters):
                 raise ConfigError(f"--filters {','.join(self.filters)}: none applies to scenario {name!r} "
-                                  f"(kf needs a linear sensor; {name} has a {problem_sensor} sensor)")
+                                  f"(kf needs a linear sensor; {name} has a {SCENARIOS[name].sensor} sensor)")
 
 
 def run(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool = False,

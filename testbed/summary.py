@@ -13,9 +13,6 @@ from estimation.record import read_identification, read_localization, read_summa
 from learning.record import read_learning
 from sim.recording import Recording
 
-_QUIET_TIMELINES = ("log_time", "log_tick")
-
-
 def _fmt(v: float) -> str:
     return f"{v:.6g}" if math.isfinite(v) else str(v)
 
@@ -58,9 +55,8 @@ def summarise(rec: Recording) -> str:
                      "runs one past the last action)")
     lines.append(f"  entities ({len(rec.entities)}): " + ", ".join(rec.entities[:12])
                  + (" …" if len(rec.entities) > 12 else ""))
-    for tl, (lo, hi) in sorted(rec.timelines.items()):
-        if tl not in _QUIET_TIMELINES:
-            lines.append(f"  timeline {tl}: {_fmt(lo)} … {_fmt(hi)}")
+    for tl, (lo, hi) in sorted(rec.timelines.items()):  # rerun's wall-clock timelines are not among them
+        lines.append(f"  timeline {tl}: {_fmt(lo)} … {_fmt(hi)}")
     env_steps = len(rec.series("actions")[0]) if "/actions" in rec.entities else 0
     learning = read_learning(rec)
     if learning is not None:

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import sim  # noqa: F401
-from estimation.mcl import MCL, MotionModel, sample_motion, sample_free
+from estimation.mcl import MCL, MotionModel, sample_motion
 from estimation.range_models import BeamModel, RangeTable, WallMap
 from sim.layouts import EAST, NORTH, WEST
 from sim.range_noise import BeamNoise
@@ -48,7 +48,7 @@ def test_slip_veers_left_and_right_half_the_time_each(walls):
 
 
 def test_free_space_samples_are_free(walls):
-    poses = sample_free(walls, 5000, np.random.default_rng(2))
+    poses = walls.sample_free(5000, np.random.default_rng(2))
     assert walls.free(poses[:, 0], poses[:, 1]).all()
     assert np.all(np.abs(poses[:, 2]) <= math.pi)
 
@@ -60,7 +60,7 @@ def _run(layout, seed, n, steps=40):
 def test_global_localisation_on_the_labyrinth():
     """Small and seeded; the 20-seed figures are in the closing note and the benchmark to come."""
     walls = WallMap("labyrinth")
-    start = sample_free(walls, 3000, np.random.default_rng(0))
+    start = walls.sample_free(3000, np.random.default_rng(0))
     assert len({(int(x), int(y)) for x, y in start[:, :2]}) > 0.9 * walls.layout.n_free  # it starts lost
     found = 0
     for seed in range(5):

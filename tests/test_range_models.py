@@ -20,17 +20,9 @@ def world():
     return env, walls, RangeTable(env.model, walls)
 
 
-def _free_poses(walls, n, seed):
-    rng = np.random.default_rng(seed)
-    cells = np.array(walls.layout.free_cells)
-    pick = cells[rng.integers(len(cells), size=n)]
-    return np.column_stack([pick[:, 1] + rng.uniform(0.2, 0.8, n), walls.layout.rows - 1 - pick[:, 0]
-                            + rng.uniform(0.2, 0.8, n), rng.uniform(-math.pi, math.pi, n)])
-
-
 def test_the_table_is_within_its_stated_error_of_exact_casts(world):
     env, walls, table = world
-    poses = _free_poses(walls, 3000, 1)
+    poses = walls.sample_free(3000, np.random.default_rng(1))
     pnt = np.column_stack([poses[:, :2], np.full(len(poses), 0.15)])
     vec = np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2]), np.zeros(len(poses))])
     dist, _ = mujoco.batch.Batch(env.model, 1).ray(pnt[None], vec[None], bodyexclude=env.model.body("robot").id)

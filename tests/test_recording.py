@@ -1,7 +1,5 @@
 """sim.recording: the writer, the scene, the RecordRun wrapper, the reader and diff."""
 
-import json
-import os
 import subprocess
 import sys
 import threading
@@ -312,8 +310,8 @@ def test_status_says_interrupted_or_failed(tmp_path):
             raise KeyboardInterrupt
     assert read_recording(tmp_path / "i.rrd").status == {"status": "interrupted", "episodes": 7}
     with pytest.raises(RuntimeError):
-        with Recorder(tmp_path / "f.rrd"):
+        with Recorder(tmp_path / "f.rrd") as failed:
             raise RuntimeError("boom")
-    assert read_recording(tmp_path / "f.rrd").status == {"status": "failed", "error": "boom"}
-    assert json.loads(json.dumps(read_recording(tmp_path / "f.rrd").metadata))["recording_id"]
-    assert os.path.getsize(tmp_path / "f.rrd") > 0
+    back = read_recording(tmp_path / "f.rrd")
+    assert back.status == {"status": "failed", "error": "boom"} and back.complete
+    assert back.metadata["recording_id"] == failed.recording_id

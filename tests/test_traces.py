@@ -79,8 +79,8 @@ def curves():
 
 
 def test_alpha_zero_keeps_the_initial_error():
-    assert rms_error(lambda: TDLambda(N_STATES, alpha=0.0, gamma=1.0, lam=0.8)) == pytest.approx(math.sqrt(0.3))
-    assert math.sqrt(0.3) == pytest.approx(0.5477, abs=1e-4)
+    # the book's value, sqrt(mean(v_true^2)) = sqrt(0.3) with values initialised to 0
+    assert rms_error(lambda: TDLambda(N_STATES, alpha=0.0, gamma=1.0, lam=0.8)) == pytest.approx(0.5477, abs=1e-4)
 
 
 def test_td_lambda_has_the_books_shape(curves):

@@ -127,7 +127,7 @@ def _all_nan(v) -> bool:
     return bool(arr.size) and bool(np.all(np.isnan(arr)))
 
 
-def diff(a, b, *, ignore: tuple[str, ...] = (), prefix: bool = False, limit: int | None = None) -> list[Difference]:
+def diff(a, b, *, ignore: tuple[str, ...] = (), prefix: bool = False) -> list[Difference]:
     """The first difference in every entity of ``a`` and ``b`` (recordings), in entity order.
 
     The metadata compares as a dict, less the fields that differ between any two runs
@@ -157,8 +157,6 @@ def diff(a, b, *, ignore: tuple[str, ...] = (), prefix: bool = False, limit: int
             d = diff_entity(a, b, entity, prefix=prefix)
             if d is not None:
                 out.append(d)
-        if limit and len(out) >= limit:
-            break
     return out
 
 

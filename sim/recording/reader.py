@@ -23,6 +23,7 @@ import re
 import tempfile
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -64,12 +65,12 @@ class Recording:
     def entities(self) -> list[str]:
         return sorted(set(self._static) | set(self._temporal))
 
-    @property
+    @cached_property
     def metadata(self) -> dict:
         """The run's metadata (``/meta/json``): command, config, seeds, versions, git commit."""
         return self.json(META_JSON) or {}
 
-    @property
+    @cached_property
     def status(self) -> dict | None:
         """How the run ended (``/meta/status``): ``{"status": "complete" | "interrupted" | "failed", …}``;
         None when the writer never got to say (a killed run)."""
@@ -106,11 +107,10 @@ class Recording:
 
     def timeline_of(self, entity: str) -> str | None:
         """The timeline an entity's rows are indexed by: ``step``, ``episode`` or ``sample`` first."""
-        t = self.table(entity)
-        if t is None:
+        t = self.table(entity)  # its timeline columns come first, in index order
+        if t is None or not t.column_names or t.column_names[0] not in self.timeline_names:
             return None
-        tls = _ordered(c for c in t.column_names if c in self.timeline_names)
-        return tls[0] if tls else None
+        return t.column_names[0]
 
     def scalars(self, entity: str) -> pa.Table:
         """A ``Scalars`` entity as a table: its timeline columns, then ``value`` (one number per

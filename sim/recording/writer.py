@@ -117,10 +117,11 @@ class StepTable:
         n = self.n
         if not n:
             return
+        base = {name: self.times[:n, j] if name == "sim_time" else self.times[:n, j].astype(np.int64)
+                for j, name in enumerate(self.timelines)}
         for entity, (kind, cols, offset) in self.slices.items():
             block = self.data[:n, cols]
-            times = {name: self.times[:n, j] if name == "sim_time" else self.times[:n, j].astype(np.int64) + offset
-                     for j, name in enumerate(self.timelines)}
+            times = base if not offset else {name: v if name == "sim_time" else v + offset for name, v in base.items()}
             if kind == "pose":
                 columns = rr.Transform3D.columns(translation=block[:, 0:3].copy(),
                                                  quaternion=block[:, [4, 5, 6, 3]])  # wxyz -> xyzw
