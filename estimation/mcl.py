@@ -221,19 +221,36 @@ class MCL:
             self.log_w_slow = float(np.logaddexp(math.log1p(-r.alpha_slow) + self.log_w_slow, math.log(r.alpha_slow) + ll))
             self.log_w_fast = float(np.logaddexp(math.log1p(-r.alpha_fast) + self.log_w_fast, math.log(r.alpha_fast) + ll))
         p = max(0.0, 1.0 - math.exp(self.log_w_fast - self.log_w_slow))
-        if p > 0.0:
+        if p <= 0.0:
+            return
+        # both averages start again from the next update, as nav2's AMCL does after an injection:
+        # otherwise the long-term average, still that of the lost cloud, keeps injecting for many moves
+        self.log_w_slow = self.log_w_fast = None
+        if self.kld is None:
+            # a fixed count: each particle is replaced by a random pose with probability p
             if not pf.resampled:
                 pf.resample()  # injection replaces particles of equal weight
             swap = self.rng.random(pf.N) < p
             self.injected = int(swap.sum())
             if self.injected:
                 pf.particles[swap] = self.walls.sample_free(self.injected, self.rng)
+            return
+        # KLD: the same mixture, (1 - p) the cloud and p uniform, but with the uniform part drawn
+        # at up to max_particles poses (a few hundred random poses cannot find a robot in a maze);
+        # KLD's next predict then keeps as many of the mixture's draws as its bins need.
+        m = int(self.rng.binomial(self.kld.max_particles, p))
+        if m == 0:
+            return
+        self.injected = m
+        logw = np.concatenate([pf.logw + math.log1p(-p) if p < 1.0 else np.full(pf.N, -math.inf),
+                               np.full(m, math.log(p) - math.log(m))])
+        self.pf = self._filter(np.vstack([pf.particles, self.walls.sample_free(m, self.rng)]))
+        self.pf.logw = logw
+        self.pf.weights = np.exp(logw)
 
-    @property
-    def pose(self) -> np.ndarray:
-        """The estimate: the weighted mean (circular in yaw) of the particles within half a cell of
-        the heaviest cell's best particle — the mode's cluster, since a mean over several
-        hypotheses (early in global localisation, after a slip) lies between them, in no cell."""
+    def _mode(self) -> tuple[np.ndarray, np.ndarray]:
+        """The particles within half a cell of the heaviest cell's best particle, and their
+        normalised weights."""
         w, p = self.pf.weights, self.pf.particles
         s = self.walls.layout.cell_size
         cells = np.floor(p[:, 0] / s) * 100_003 + np.floor(p[:, 1] / s)
@@ -242,7 +259,20 @@ class MCL:
         in_mode = inv == int(np.argmax(mass))
         centre = p[in_mode][int(np.argmax(w[in_mode]))]
         near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) < 0.5 * s
-        wn = w[near] / w[near].sum()
-        pn = p[near]
+        return p[near], w[near] / w[near].sum()
+
+    @property
+    def pose(self) -> np.ndarray:
+        """The estimate: the weighted mean (circular in yaw) of the particles within half a cell of
+        the heaviest cell's best particle — the mode's cluster, since a mean over several
+        hypotheses (early in global localisation, after a slip) lies between them, in no cell."""
+        pn, wn = self._mode()
         yaw = math.atan2(float(wn @ np.sin(pn[:, 2])), float(wn @ np.cos(pn[:, 2])))
         return np.array([float(wn @ pn[:, 0]), float(wn @ pn[:, 1]), yaw])
+
+    @property
+    def cov(self) -> np.ndarray:
+        """The weighted covariance of the mode cluster's positions (2 x 2), around :attr:`pose`."""
+        pn, wn = self._mode()
+        d = pn[:, :2] - wn @ pn[:, :2]
+        return (d * wn[:, None]).T @ d

@@ -12,9 +12,9 @@ Cart comparisons (:func:`log_comparison`), on the ``step`` and ``sim_time`` time
 ``/estimation/summary/<scenario>/<filter>``        ``[pos RMSE, vel RMSE, NEES, NIS, log-lik]`` (step 0)
 =================================================  ==================================================
 
-Localisation (:func:`log_localization`): ``/localize/cell`` ``[true, filtered, smoothed,
-Viterbi]`` per step, ``/localize/belief/filtered`` and ``smoothed`` images,
-``/localize/accuracy`` ``[filtered, smoothed, Viterbi]``.
+Maze localisation (:func:`log_localization`): per recorded seed, the true pose, each method's
+estimate, the MCL cloud and weights, the rays and the HMM belief (see the function);
+:func:`read_localization` and :func:`read_cloud` read them back.
 
 Identification (:func:`log_identification`): the cart run identified from under
 ``/estimation/identify`` (as above), the chain as ``/mcmc/damping`` and ``/mcmc/sigma`` on the
@@ -26,6 +26,8 @@ The ``read_*`` functions read each back from a :class:`sim.recording.Recording`;
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import rerun as rr
@@ -169,28 +171,152 @@ def read_summary(rec) -> list[dict]:
 
 
 # -- localisation --------------------------------------------------------------------------------
-def log_localization(recorder: Recorder, result) -> None:
-    """Beliefs, argmax cells and accuracies of a :class:`~estimation.localize.Localization`."""
+#: the estimate columns recorded per method; yaw is NaN for the HMM
+POSE = ("x", "y", "yaw")
+
+
+def _map_xy(height: float, x, y) -> np.ndarray:
+    """World (x east, y north) to the 2-D views' map frame (x east, y down from the top wall)."""
+    return np.column_stack([np.ravel(x), height - np.ravel(y)])
+
+
+def _ellipse(height: float, centre, cov, k: float = 2.0, n: int = 32) -> np.ndarray:
+    vals, vecs = np.linalg.eigh(0.5 * (cov + cov.T))
+    t = np.linspace(0.0, 2.0 * math.pi, n)
+    pts = (vecs @ (k * np.sqrt(np.maximum(vals, 0.0))[:, None] * np.vstack([np.cos(t), np.sin(t)]))).T + centre[:2]
+    return _map_xy(height, pts[:, 0], pts[:, 1])
+
+
+def _rays(height: float, pose, ranges) -> list:
+    angles = pose[2] + 2.0 * math.pi * np.arange(len(ranges)) / len(ranges)
+    ends = np.column_stack([pose[0] + ranges * np.cos(angles), pose[1] + ranges * np.sin(angles)])
+    start = _map_xy(height, [pose[0]], [pose[1]])[0]
+    return [np.vstack([start, e]) for e in _map_xy(height, ends[:, 0], ends[:, 1])]
+
+
+def _arrows(height: float, poses: np.ndarray, length: float) -> dict:
+    return {"origins": _map_xy(height, poses[:, 0], poses[:, 1]),
+            "vectors": length * np.column_stack([np.cos(poses[:, 2]), -np.sin(poses[:, 2])])}
+
+
+def log_localization(recorder: Recorder, result, setup, *, record_seeds: int | None, clouds: dict,
+                     summary: list[dict], keys=()) -> list[int]:
+    """One maze localisation comparison (:mod:`estimation.maze_compare`).
+
+    Per recorded seed ``S``, on the ``step`` timeline:
+
+    - ``/localize/S/truth``, ``/localize/S/METHOD/pose``: ``[x, y, yaw]`` in world metres (Scalars);
+    - ``/localize/S/mcl/particles``: the cloud as Arrows2D (position and heading, coloured by
+      weight) and ``/localize/S/mcl/weights`` (Tensor), from ``clouds[S]`` = [(poses, weights)];
+    - ``/localize/S/view/...``: the truth, each estimate with its 2σ ellipse, the 8 rays as measured
+      (from the truth) and as expected at the MCL estimate — drawn in the map frame over the
+      static ``/localize/map`` walls;
+    - ``/localize/S/hmm/belief``: the grid HMM's belief image.
+
+    ``/localize/summary/METHOD`` holds the deterministic figures of each row (``keys``)."""
     from .localize import belief_image
-    lay = result.layout
-    for k in range(len(result.cells)):
-        recorder.log(f"{LOCALIZE}/belief/filtered", rr.Image(belief_image(lay, result.alpha[k], result.cells[k])),
-                     step=k)
-        recorder.log(f"{LOCALIZE}/belief/smoothed", rr.Image(belief_image(lay, result.gamma[k], result.cells[k])),
-                     step=k)
-    recorder.columns(f"{LOCALIZE}/cell", np.column_stack([result.cells, result.alpha.argmax(axis=1),
-                                                         result.gamma.argmax(axis=1), result.path]),
-                     step=np.arange(len(result.cells)))
-    recorder.log(f"{LOCALIZE}/accuracy", rr.Scalars(list(result.accuracy().values())), step=len(result.cells) - 1)
+
+    lay = setup.lay
+    s = lay.cell_size
+    height = lay.rows * s
+    walls = [(c, r) for r, row in enumerate(lay.grid) for c, ch in enumerate(row) if ch == "#"]
+    recorder.static(f"{LOCALIZE}/map", rr.Boxes2D(centers=[((c + 0.5) * s, (r + 0.5) * s) for c, r in walls],
+                                                  half_sizes=[(0.5 * s, 0.5 * s)] * len(walls),
+                                                  colors=[(90, 90, 90)]))
+    recorder.static(f"{LOCALIZE}/map/height", rr.Scalars([height]))  # to turn the map frame back into world y
+    seeds = result.seeds[:record_seeds] if record_seeds is not None else result.seeds
+    for i, seed in enumerate(seeds):
+        w = result.walks[i]
+        base = f"{LOCALIZE}/{seed}"
+        steps = np.arange(w.steps + 1)
+        recorder.columns(f"{base}/truth", w.poses, step=steps)
+        for method, tracks in result.tracks.items():
+            if tracks:
+                recorder.columns(f"{base}/{method}/pose", tracks[i].poses, step=steps)
+        mcl = result.tracks.get("mcl") or []
+        hmm = result.tracks.get("hmm") or []
+        for t in steps:
+            t = int(t)
+            truth = w.poses[t]
+            recorder.log(f"{base}/view/truth", rr.Arrows2D(**_arrows(height, truth[None], 0.4), colors=[(0, 200, 0)],
+                                                         radii=0.03), step=t)
+            recorder.log(f"{base}/view/rays/measured", rr.LineStrips2D(_rays(height, truth, w.ranges[t]),
+                                                                     colors=[(0, 160, 255)], radii=0.01), step=t)
+            if mcl:
+                est = mcl[i].poses[t]
+                expected = setup.table.expected(np.full(len(w.ranges[t]), est[0]), np.full(len(w.ranges[t]), est[1]),
+                                                est[2] + 2.0 * math.pi * np.arange(len(w.ranges[t])) / len(w.ranges[t]))
+                recorder.log(f"{base}/view/rays/expected", rr.LineStrips2D(_rays(height, est, expected),
+                                                                         colors=[(255, 140, 0)], radii=0.01), step=t)
+            for method, tracks in result.tracks.items():
+                if not tracks:
+                    continue
+                tr = tracks[i]
+                est = tr.poses[t]
+                if np.isnan(est[2]):
+                    recorder.log(f"{base}/view/{method}", rr.Points2D(_map_xy(height, [est[0]], [est[1]]), radii=0.1,
+                                                                      colors=[(200, 0, 200)]), step=t)
+                else:
+                    recorder.log(f"{base}/view/{method}", rr.Arrows2D(**_arrows(height, est[None], 0.4), radii=0.03,
+                                                                      colors=[(220, 0, 0)]), step=t)
+                if tr.cov is not None:
+                    recorder.log(f"{base}/view/{method}/ellipse", rr.LineStrips2D([_ellipse(height, est, tr.cov[t])],
+                                                                                  colors=[(220, 0, 0)], radii=0.01),
+                                 step=t)
+            if seed in clouds:
+                poses, weights = clouds[seed][t]
+                shade = weights / weights.max() if weights.max() > 0 else weights
+                colors = np.column_stack([np.full(len(shade), 255), 255 * (1 - shade), 255 * (1 - shade)])
+                recorder.log(f"{base}/mcl/particles", rr.Arrows2D(**_arrows(height, poses, 0.12), radii=0.008,
+                                                                  colors=colors.astype(np.uint8)), step=t)
+                recorder.log(f"{base}/mcl/weights", rr.Tensor(weights.copy()), step=t)
+            if hmm:
+                recorder.log(f"{base}/hmm/belief", rr.Image(belief_image(lay, hmm[i].beliefs[t], int(w.cells[t]))),
+                             step=t)
+    for row in summary:
+        if not row.get("note"):
+            recorder.log(f"{LOCALIZE}/summary/{row['method']}",
+                         rr.Scalars([float(row.get(k, math.nan)) for k in keys]), step=0)
+    return list(seeds)
 
 
 def read_localization(rec) -> dict | None:
-    """``{"cells": (T, 4) [true, filtered, smoothed, Viterbi], "accuracy": [3]}``; None if absent."""
-    if f"/{LOCALIZE}/cell" not in rec.entities:
+    """``{"seeds": {seed: {"truth": (T, 3), "poses": {method: (T, 3)}}}, "summary": {method: [...]}}``
+    from a localisation recording; None if it holds none."""
+    prefix = f"/{LOCALIZE}/"
+    seeds: dict = {}
+    summary = {}
+    for entity in rec.entities:
+        if not entity.startswith(prefix):
+            continue
+        parts = entity[len(prefix):].split("/")
+        if parts[0] == "summary" and len(parts) == 2:
+            summary[parts[1]] = rec.series(entity)[1][-1]
+        elif parts[0].isdigit() and parts[1:] == ["truth"]:
+            seeds.setdefault(int(parts[0]), {"poses": {}})["truth"] = rec.series(entity)[1]
+        elif parts[0].isdigit() and len(parts) == 3 and parts[2] == "pose":
+            seeds.setdefault(int(parts[0]), {"poses": {}})["poses"][parts[1]] = rec.series(entity)[1]
+    if not seeds and not summary:
         return None
-    _, cells = rec.series(f"{LOCALIZE}/cell")
-    acc = rec.series(f"{LOCALIZE}/accuracy")[1][-1] if f"/{LOCALIZE}/accuracy" in rec.entities else None
-    return {"cells": cells.astype(np.int64), "accuracy": acc}
+    return {"seeds": dict(sorted(seeds.items())), "summary": summary}
+
+
+def read_cloud(rec, seed: int, step: int) -> tuple[np.ndarray, np.ndarray]:
+    """The MCL cloud of ``seed`` at ``step``: poses ``(N, 3)`` in world metres and weights ``(N,)``."""
+    static = rec.static(f"{LOCALIZE}/map/height").get("Scalars:scalars")
+    height = float(np.ravel(static[len(static) - 1].as_py())[0]) if static is not None else None
+    t = rec.table(f"{LOCALIZE}/{seed}/mcl/particles")
+    tw = rec.table(f"{LOCALIZE}/{seed}/mcl/weights")
+    if t is None or tw is None or height is None:
+        raise KeyError(f"{rec.path}: no MCL cloud recorded for seed {seed}")
+    k = int(np.nonzero(np.asarray(t.column("step").to_numpy()) == step)[0][0])
+    origins = np.array(t.column("Arrows2D:origins")[k].as_py(), dtype=np.float64)
+    vectors = np.array(t.column("Arrows2D:vectors")[k].as_py(), dtype=np.float64)
+    poses = np.column_stack([origins[:, 0], height - origins[:, 1], np.arctan2(-vectors[:, 1], vectors[:, 0])])
+    kw = int(np.nonzero(np.asarray(tw.column("step").to_numpy()) == step)[0][0])
+    tensor = tw.column("Tensor:data")[kw].values[0]
+    weights = tensor["buffer"].value.values.to_numpy(zero_copy_only=False).astype(np.float64)
+    return poses, weights
 
 
 # -- identification ------------------------------------------------------------------------------

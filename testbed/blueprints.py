@@ -5,8 +5,9 @@ from __future__ import annotations
 import rerun.blueprint as rrb
 
 
-def blueprint(kind: str) -> rrb.Blueprint:
-    """The world, the time series that matter for ``kind``, and the run's metadata."""
+def blueprint(kind: str, *, seed: int = 0) -> rrb.Blueprint:
+    """The world, the time series that matter for ``kind``, and the run's metadata (``seed``: the
+    localisation seed shown first)."""
     env = [rrb.TimeSeriesView(origin="/metrics", name="rewards"),
            rrb.TimeSeriesView(origin="/actions", name="actions"),
            rrb.TimeSeriesView(origin="/sensors", name="sensors")]
@@ -17,8 +18,12 @@ def blueprint(kind: str) -> rrb.Blueprint:
                      rrb.Spatial2DView(origin="/particles", name="particles (x, v)")],
         "identify": [rrb.TimeSeriesView(origin="/mcmc", name="MCMC chain"),
                      rrb.TimeSeriesView(origin="/estimation", name="run")],
-        "localize": [rrb.Spatial2DView(origin="/localize/belief", name="beliefs"),
-                     rrb.TimeSeriesView(origin="/localize/cell", name="cells")] + env,
+        "localize": [rrb.Spatial2DView(origin="/localize", name=f"seed {seed}: particles, estimates, rays",
+                                       contents=["/localize/map/**", f"/localize/{seed}/view/**",
+                                                 f"/localize/{seed}/mcl/particles"]),
+                     rrb.Spatial2DView(origin=f"/localize/{seed}/hmm", name="HMM belief"),
+                     rrb.TimeSeriesView(origin=f"/localize/{seed}", name="poses",
+                                        contents=[f"/localize/{seed}/truth", f"/localize/{seed}/*/pose"])],
     }.get(kind, env)
     return rrb.Blueprint(
         rrb.Horizontal(

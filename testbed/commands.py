@@ -18,6 +18,8 @@ import sim
 from sim.layouts import shipped_layouts
 from sim.recording import RecordingError, read_recording
 
+from estimation.maze_compare import markdown_table as markdown_table_localize
+
 from . import estimate, identify, learn, localize
 from .config import add_options, from_sources, load_toml
 from .errors import CliError
@@ -154,11 +156,10 @@ def _run_estimate(args) -> int:
 # -- localize ----------------------------------------------------------------------------------
 def _run_localize(args) -> int:
     cfg = _config(args, localize.LocalizeConfig)
-    result, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
-    print(f"HMM grid localisation on {result.layout.name}: {cfg.steps} moves, slip {cfg.slip}, "
-          f"bit flips {cfg.flip}, log P(obs) = {result.loglik:.1f}\n")
-    print(result.table())
-    print(f"\nrecording {rrd}")
+    _, rows, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
+    print(localize.describe(cfg) + "\n")
+    print(markdown_table_localize(rows))
+    print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
     print(open_hint([rrd]))
     return 0
 
@@ -272,7 +273,7 @@ COMMANDS = {
     "estimate": (partial(_add_run_options, cls=estimate.EstimateConfig), _run_estimate,
                  "compare the particle filter with filterpy's Kalman filters on the cart"),
     "localize": (partial(_add_run_options, cls=localize.LocalizeConfig), _run_localize,
-                 "HMM localisation of the maze robot: filter, smooth, Viterbi"),
+                 "localise the maze robot: MCL against the grid HMM and a UKF"),
     "identify": (partial(_add_run_options, cls=identify.IdentifyConfig), _run_identify,
                  "MCMC posterior of the cart's damping and sensor noise, and a KF tuned from it"),
     "replay": (_setup_replay, _run_replay, "summarise a recording in the terminal; --verify it, --export it"),

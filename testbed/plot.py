@@ -4,7 +4,7 @@
   mean and 95% band across them), and each recording's greedy success rate;
 - estimate: each scenario's position error over time per filter with its ±2σ band (the
   first recorded seed);
-- localize: the share of steps so far on which each method picked the true cell;
+- localize: each method's position error along the first recorded walk, and MCL's cloud at four moves;
 - identify: the MCMC chains of damping and σ.
 
 matplotlib is the ``plot`` extra (``pip install ".[plot]"``), drawn with the Agg backend:
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimation.record import read_estimates, read_identification, read_localization, recorded_runs
+from estimation.record import read_cloud, read_estimates, read_identification, read_localization, recorded_runs
 from learning.record import read_learning
 
 
@@ -85,13 +85,38 @@ def _estimate(plt, rec):
 
 
 def _localize(plt, rec):
-    cells = read_localization(rec)["cells"]
-    fig, ax = plt.subplots(figsize=(8, 4))
-    k = np.arange(1, len(cells) + 1)
-    for j, name in enumerate(("filtered (forward)", "smoothed (forward-backward)", "Viterbi path"), start=1):
-        ax.plot(np.cumsum(cells[:, j] == cells[:, 0]) / k, label=name)
-    ax.set(xlabel="step", ylabel="share of steps on the true cell", ylim=(0, 1.05), title="grid localisation")
-    ax.legend()
+    loc = read_localization(rec)
+    seed, run = next(iter(loc["seeds"].items()))
+    truth = run["truth"]
+    has_cloud = f"/localize/{seed}/mcl/particles" in rec.entities
+    fig = plt.figure(figsize=(12, 4.2))
+    grid = fig.add_gridspec(2, 4) if has_cloud else fig.add_gridspec(1, 1)
+    ax = fig.add_subplot(grid[:, :2] if has_cloud else grid[0, 0])
+    for method, poses in run["poses"].items():
+        ax.plot(np.hypot(*(poses[:, :2] - truth[:, :2]).T), label=method, lw=1.2)
+    ax.axhline(0.5, color="k", ls="--", lw=0.7, label="half a cell")
+    ax.set(xlabel="move", ylabel="position error (m)", ylim=(0, min(3.0, ax.get_ylim()[1])),
+           title=f"seed {seed}: distance from the truth")
+    ax.legend(fontsize=8)
+    if has_cloud:
+        height = float(np.ravel(rec.static("/localize/map/height")["Scalars:scalars"][0].as_py())[0])
+        boxes = rec.static("/localize/map")
+        centres = np.array(boxes["Boxes2D:centers"][0].as_py())
+        half = float(np.array(boxes["Boxes2D:half_sizes"][0].as_py())[0][0])
+        cols, rows = int(round(centres[:, 0].max() / half + 1)) // 2, int(round(height / (2 * half)))
+        occupied = np.zeros((rows, cols))
+        occupied[(centres[:, 1] / (2 * half)).astype(int), (centres[:, 0] / (2 * half)).astype(int)] = 1
+        T = len(truth)
+        for k, step in enumerate(sorted({0, 1, min(2, T - 1), min(5, T - 1)})):
+            a = fig.add_subplot(grid[k // 2, 2 + k % 2])
+            poses, weights = read_cloud(rec, seed, step)
+            a.imshow(occupied, cmap="Greys", vmin=0, vmax=1.6, extent=(0, cols * 2 * half, 0, height))
+            order = np.argsort(weights)
+            shade = 0.45 + 0.55 * weights[order] / max(weights.max(), 1e-300)
+            a.scatter(poses[order, 0], poses[order, 1], s=2, color=plt.cm.Reds(shade), lw=0)
+            a.plot(*truth[step, :2], "o", mfc="none", mec="limegreen", ms=9, mew=1.5)
+            a.set(title=f"move {step}: {len(poses):,} particles", xticks=[], yticks=[], aspect="equal")
+    fig.suptitle(f"maze localisation ({rec.metadata.get('config', {}).get('layout', '')})", fontsize=10)
     return fig
 
 

@@ -83,10 +83,13 @@ def summarise(rec: Recording) -> str:
             lines.append(f"  {row['scenario']} {row['filter']}: pos RMSE {_fmt(row['pos_rmse'])}, "
                          f"NEES {_fmt(row['nees'])}, NIS {_fmt(row['nis'])}")
     loc = read_localization(rec)
-    if loc is not None and loc["accuracy"] is not None:
-        a = loc["accuracy"]
-        lines.append(f"  localisation accuracy over {len(loc['cells'])} steps: filtered {100 * a[0]:.0f}%, "
-                     f"smoothed {100 * a[1]:.0f}%, Viterbi {100 * a[2]:.0f}%")
+    if loc is not None:
+        if loc["seeds"]:
+            seeds = list(loc["seeds"])
+            lines.append(f"  localisation: seeds {seeds[0]}…{seeds[-1]} recorded ({len(seeds)}), methods "
+                         + ", ".join(next(iter(loc["seeds"].values()))["poses"]))
+        for method, values in loc["summary"].items():
+            lines.append(f"  {method}: success {100 * values[0]:.0f}%, RMSE after converging {_fmt(values[2])} m")
     ident = read_identification(rec)
     if ident is not None:
         lines.append(f"  MCMC: {len(ident['damping'])} samples")

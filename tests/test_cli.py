@@ -244,9 +244,12 @@ def test_estimate_localize_identify_end_to_end(tmp_path):
     irrd = next(tmp_path.glob("identify-*.rrd"))
     assert _cli("replay", irrd, "--verify").returncode == 0
     assert _cli("plot", irrd, "-o", tmp_path / "i.png").returncode == 0
-    loc = _cli("localize", "--steps", "20", "--layout", "grid3x3", "--quiet", "--out", tmp_path)
-    assert loc.returncode == 0 and "| forward (filtering) |" in loc.stdout
+    loc = _cli("localize", "--steps", "12", "--seeds", "2", "--layout", "grid3x3", "--methods", "mcl,hmm,ukf",
+               "--particles", "500", "--quiet", "--out", tmp_path)
+    assert loc.returncode == 0, loc.stderr
+    assert "| mcl | 100% of 2 |" in loc.stdout and "| hmm |" in loc.stdout and "| ukf |" in loc.stdout
     lrrd = next(tmp_path.glob("localize-*.rrd"))
+    assert lrrd.with_suffix(".csv").exists() and lrrd.with_suffix(".json").exists()
     assert _cli("replay", lrrd, "--verify").returncode == 0
     assert _cli("plot", lrrd, "-o", tmp_path / "l.png").returncode == 0
     os.remove(rrd)

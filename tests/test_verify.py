@@ -119,7 +119,9 @@ def test_record_seeds_limits_what_is_kept(out):
 
 
 def test_localize_and_identify_verify(out):
-    _, rrd = localize.run(localize.LocalizeConfig(layout="grid3x3", steps=15), out=out, stem="loc")
+    cfg = localize.LocalizeConfig(layout="grid3x3", steps=10, seeds=2, particles="300", global_localization=True,
+                                  kidnap=6, recovery="both")
+    _, _, rrd = localize.run(cfg, out=out, stem="loc")
     assert _status(rrd).status == "ok"
     _, _, rrd = identify.run(identify.IdentifyConfig(steps=40, samples=60, burn_in=20), out=out, stem="id")
     assert _status(rrd).status == "ok"
