@@ -192,20 +192,36 @@ class MCL:
         if self.kld is None:
             self.pf.predict(action)
             return
-        # KLD: candidates drawn from the weighted set (in random order), moved, kept until enough
+        # KLD: candidates drawn from the weighted set, moved and binned a batch at a time (the first the
+        # size of the current set, then doubling), kept up to the first count that is enough for the
+        # bins occupied so far. Drawing all max_particles at once would cost that many moves every step.
         k, rng = self.kld, self.rng
-        idx = self.pf.resample_fn(self.pf.weights, rng, k.max_particles)
-        moved = self._transition(self.pf.particles[rng.permutation(idx)], action, rng)
-        keys = (np.floor(moved[:, 0] / k.bin_xy).astype(np.int64) * 1_000_003
-                + np.floor(moved[:, 1] / k.bin_xy).astype(np.int64)) * 1_000 \
-            + np.floor((moved[:, 2] + math.pi) / k.bin_yaw).astype(np.int64)
-        first = np.zeros(len(keys), dtype=bool)
-        first[np.unique(keys, return_index=True)[1]] = True
-        bins = np.cumsum(first)
-        need = np.maximum(kld_counts(bins, k.epsilon, k.z), k.min_particles)
-        enough = np.nonzero(np.arange(1, len(bins) + 1) >= need)[0]
-        m = int(enough[0]) + 1 if len(enough) else len(bins)
-        self.pf = self._filter(moved[:m].copy())
+        parts, seen = [], np.empty(0, dtype=np.int64)
+        total, batch = 0, max(k.min_particles, self.pf.N)
+        m = None
+        while m is None and total < k.max_particles:
+            size = min(batch, k.max_particles - total)
+            idx = self.pf.resample_fn(self.pf.weights, rng, size)
+            moved = self._transition(self.pf.particles[rng.permutation(idx)], action, rng)
+            key = (np.floor(moved[:, 0] / k.bin_xy).astype(np.int64) * 1_000_003
+                   + np.floor(moved[:, 1] / k.bin_xy).astype(np.int64)) * 1_000 \
+                + np.floor((moved[:, 2] + math.pi) / k.bin_yaw).astype(np.int64)
+            # occupied bins after each candidate: the bins seen before, plus first sightings in this batch
+            uniq, first_at = np.unique(key, return_index=True)
+            new = ~np.isin(uniq, seen, assume_unique=True)
+            first = np.zeros(size, dtype=bool)
+            first[first_at[new]] = True
+            bins = len(seen) + np.cumsum(first)
+            seen = np.union1d(seen, uniq)
+            need = np.maximum(kld_counts(bins, k.epsilon, k.z), k.min_particles)
+            enough = np.nonzero(total + np.arange(1, size + 1) >= need)[0]
+            parts.append(moved)
+            if len(enough):
+                m = total + int(enough[0]) + 1
+            total += size
+            batch *= 2
+        particles = np.concatenate(parts)[:m if m is not None else total]
+        self.pf = self._filter(particles.copy())
 
     def update(self, ranges) -> None:
         pf = self.pf
