@@ -130,6 +130,6 @@ def describe(cfg: LocalizeConfig) -> str:
     kid = f", kidnapped at step {cfg.kidnap}" if cfg.kidnap is not None else ""
     parts = "KLD-sampling" if cfg.particles == "kld" else f"{int(cfg.particles):,} particles"
     parts += {"off": "", "on": ", recovery", "both": ", with and without recovery"}[cfg.recovery]
-    return (f"Maze localisation on {cfg.layout}: {mode}{kid}; {cfg.seeds} walk{"s" if cfg.seeds > 1 else ""} of {cfg.steps} moves, slip "
+    return (f"Maze localisation on {cfg.layout}: {mode}{kid}; {cfg.seeds} walk{'s' if cfg.seeds > 1 else ''} of {cfg.steps} moves, slip "
             f"{cfg.slip}, range noise σ {cfg.range_sigma} m + {cfg.range_outliers:.0%} outliers of each kind; "
             f"MCL: {parts}, {cfg.sensor_model} model")
