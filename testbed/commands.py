@@ -266,6 +266,45 @@ def _run_diff(args) -> int:
     return 1
 
 
+# -- sweep -------------------------------------------------------------------------------------
+def _setup_sweep(p: argparse.ArgumentParser) -> None:
+    from . import sweep
+    p.add_argument("spec", type=Path, help="the sweep's TOML spec: experiment, [base], [grid], [random], seeds")
+    p.add_argument("--backend", choices=sweep.BACKENDS, default="process",
+                   help="where cells run: a process pool (default), one after another, or Ray")
+    p.add_argument("--workers", type=int, default=None, help="parallel workers (default: the machine's cores)")
+    p.add_argument("--ray-address", default=None, help="join this Ray cluster (auto or HOST:PORT); default: start "
+                                                       "a local one with --workers CPUs")
+    p.add_argument("--out", type=Path, default=None, help="the sweep's folder (default: recordings/sweep-SPECNAME); "
+                                                          "the same folder resumes the sweep")
+    p.add_argument("--record", choices=sweep.RECORD, default="none",
+                   help="none; summary: one recording of the aggregated curves; all: every cell's recording too")
+    p.add_argument("--max-cells", type=int, default=10_000, help="refuse a sweep of more cells (default 10000)")
+    p.add_argument("--retry-failed", action="store_true", help="run the failed cells again")
+
+
+def _run_sweep(args) -> int:
+    from . import sweep
+    if args.workers is not None and args.workers < 1:
+        raise CliError(f"--workers = {args.workers}: must be >= 1", 2)
+    if args.max_cells < 1:
+        raise CliError(f"--max-cells = {args.max_cells}: must be >= 1", 2)
+    spec = sweep.load_spec(args.spec)
+    out = args.out if args.out is not None else Path("recordings") / f"sweep-{args.spec.stem}"
+    res = sweep.sweep(spec, out, backend=args.backend, workers=args.workers, ray_address=args.ray_address,
+                      record=args.record, max_cells=args.max_cells, retry_failed=args.retry_failed,
+                      progress=progress_on(args), metadata={"spec": spec.canonical()})
+    print(f"sweep {args.spec} ({spec.experiment}): {res['cells']} cells, {res['ran']} run now on {args.backend} "
+          f"in {res['elapsed']:.1f} s, {res['failed']} failed\n")
+    print(res["table"])
+    print(f"\ntable {res['parquet']} and {res['csv'].name}")
+    if res["summary"] is not None:
+        print(f"summary recording {res['summary']}   plot: testbed plot {res['summary']}")
+    if res["failed"]:
+        print(f"{res['failed']} cells failed (their errors are in the table); --retry-failed runs them again")
+    return min(res["failed"], 100)
+
+
 COMMANDS = {
     "demo": (_setup_demo, _run_demo, "the main job: train Q-learning and SARSA on old_town, compare PF with "
                                      "KF and UKF on the cart, record everything"),
@@ -276,6 +315,8 @@ COMMANDS = {
                  "localise the maze robot: MCL against the grid HMM and a UKF"),
     "identify": (partial(_add_run_options, cls=identify.IdentifyConfig), _run_identify,
                  "MCMC posterior of the cart's damping and sensor noise, and a KF tuned from it"),
+    "sweep": (_setup_sweep, _run_sweep, "run an experiment over a grid of settings and seeds, on a process pool "
+                                        "or Ray; one row per cell, resumable"),
     "replay": (_setup_replay, _run_replay, "summarise a recording in the terminal; --verify it, --export it"),
     "plot": (_setup_plot, _run_plot, "draw a PNG of a run from its recording (learning curves, estimator errors, "
                                      "localisation)"),

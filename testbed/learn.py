@@ -190,8 +190,10 @@ def run(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, metad
                     metadata=metadata) for algo in cfg.algorithm]
 
 
-def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None) -> LearnRun:
-    """One algorithm (``cfg.algorithm[0]``): train, evaluate, save the agent beside the recording."""
+def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None,
+            on_episode=None) -> LearnRun:
+    """One algorithm (``cfg.algorithm[0]``): train, evaluate, save the agent beside the recording.
+    ``on_episode(episode, stats, agent)`` is called after each training episode, after it is recorded."""
     algo = cfg.algorithm[0]
     rrd = claim_path(out, stem, ".rrd", also=(".npz",))
     npz = rrd.with_suffix(".npz")
@@ -200,8 +202,15 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
         env, agent = build(cfg, algo, recorder)
         recorder.progress.update(phase="training", episodes=0)
         try:
-            result = train(env, agent, cfg.episodes, seed=cfg.seed, max_steps=cfg.max_steps,
-                           callback=episode_logger(recorder, agent), progress=progress)
+            log = episode_logger(recorder, agent)
+
+            def callback(ep, stats):
+                log(ep, stats)
+                if on_episode is not None:
+                    on_episode(ep, stats, agent)
+
+            result = train(env, agent, cfg.episodes, seed=cfg.seed, max_steps=cfg.max_steps, callback=callback,
+                           progress=progress)
             recorder.progress["phase"] = "evaluation"
             evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps)
         except KeyboardInterrupt:

@@ -1,0 +1,657 @@
+"""``testbed sweep``: seeds × settings × worlds, one run per cell, on a process pool or a Ray cluster.
+
+A spec (TOML) names the experiment, a base config, a grid (and/or random draws) of its
+options, and the seeds::
+
+    experiment = "learn"
+    seeds = 5                       # or a list: [0, 1, 2]
+    seed = 0                        # the master seed
+
+    [base]
+    env = "testbed/Maze-v0"
+    episodes = 150
+    env_kwargs = { layout = "grid3x3", slip = 0.2 }
+
+    [grid]
+    alpha = [0.1, 0.5]
+    algorithm = ["q-learning", "sarsa"]
+    "env_kwargs.layout" = ["grid3x3", "old_town"]
+
+    [random]                        # optional: draws combined with every grid point
+    count = 4
+    gamma = { low = 0.9, high = 0.99 }
+    epsilon = { low = 0.02, high = 0.3, log = true }
+
+Every cell — a grid point × a seed — is one run of the experiment's config. Its seed comes
+from the master seed and the cell's key (its parameters and replicate) through
+``numpy.random.SeedSequence``: a cell gives the same result bit for bit on any backend,
+with any worker count, in any order. Each finished cell's row is written atomically to
+``OUT/cells/``; a sweep started again with the same spec and ``--out`` runs only the
+missing cells. The table (``results.parquet``, ``results.csv``) has one row per cell; the
+groups of cells that differ only by seed are summarised as mean ± 95% CI, best first.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import shutil
+import tempfile
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, _fields, from_dict, load_toml
+
+SPEC_KEYS = ("experiment", "seeds", "seed", "base", "grid", "random", "probe_every")
+BACKENDS = ("process", "serial", "ray")
+RECORD = ("none", "summary", "all")
+
+#: each experiment's metrics in table order; groups are ranked by the first, ties broken by the next
+#: (True: larger is better)
+METRICS = {
+    "learn": [("success_rate", True), ("episodes_to_success", False), ("eval_return", True),
+              ("final_return", True), ("mean_return", True), ("train_steps", False)],
+    "estimate": [("rmse", False), ("vel_rmse", False), ("nees", None), ("nis", None), ("loglik", True)],
+    "localize": [("success", True), ("rmse", False), ("converge", False), ("heading_deg", False)],
+    "identify": [("damping_error", False), ("damping", None), ("sigma", None), ("tuned_rmse", False)],
+}
+
+
+# -- the spec ------------------------------------------------------------------------------------
+@dataclass
+class Spec:
+    experiment: str
+    base: dict
+    grid: dict  # dotted name -> list of values
+    random: dict  # dotted name -> {low, high, log, int} or a list of choices
+    count: int  # random draws per grid point (0: none)
+    replicates: list  # the seed list: replicate ids
+    seed: int  # master seed
+    probe_every: int  # learn: episodes between greedy probes
+    source: str
+
+    def canonical(self) -> dict:
+        return {"experiment": self.experiment, "base": self.base, "grid": self.grid, "random": self.random,
+                "count": self.count, "seeds": self.replicates, "seed": self.seed, "probe_every": self.probe_every}
+
+
+def _flatten(table: dict, prefix: str = "") -> dict:
+    """``{"env_kwargs": {"layout": [...]}}`` → ``{"env_kwargs.layout": [...]}``."""
+    out = {}
+    for k, v in table.items():
+        name = f"{prefix}{k}"
+        if isinstance(v, dict) and not ({"low", "high"} & set(v)):
+            out.update(_flatten(v, name + "."))
+        else:
+            out[name] = v
+    return out
+
+
+def _cls(experiment: str):
+    from .experiments import EXPERIMENTS
+    return EXPERIMENTS[experiment][0]
+
+
+def _check_name(cls, name: str, where: str) -> None:
+    fields = {f.name: f for f in _fields(cls)}
+    head, _, rest = name.partition(".")
+    f = fields.get(head)
+    if f is None:
+        raise ConfigError(f"{where}: unknown parameter {name!r} for {cls.__name__} (known: "
+                          f"{', '.join(sorted(fields))})")
+    if head == "seed":
+        raise ConfigError(f"{where}: {name!r} is set by the sweep for each cell (from the master seed and the "
+                          "cell's key); set the sweep's top-level seed instead")
+    if rest and f.metadata["kind"] is not dict:
+        raise ConfigError(f"{where}: {name!r}: {head} is not a table, so it has no key {rest!r}")
+
+
+def load_spec(path: Path) -> Spec:
+    """The spec at ``path``, checked: unknown keys and parameters, empty lists, bad draws."""
+    data = load_toml(Path(path))
+    src = str(path)
+    for k in data:
+        if k not in SPEC_KEYS:
+            raise ConfigError(f"{src}: unknown key {k!r} (known: {', '.join(SPEC_KEYS)})")
+    from .experiments import EXPERIMENTS
+    experiment = data.get("experiment")
+    if experiment not in EXPERIMENTS:
+        raise ConfigError(f"{src}: experiment = {experiment!r}: must be one of {', '.join(EXPERIMENTS)}")
+    cls = _cls(experiment)
+    seeds = data.get("seeds", 1)
+    if isinstance(seeds, bool) or not (isinstance(seeds, int) and seeds >= 1 or isinstance(seeds, list)
+                                       and seeds and all(isinstance(s, int) and not isinstance(s, bool)
+                                                         and s >= 0 for s in seeds)):
+        raise ConfigError(f"{src}: seeds = {seeds!r}: must be a count >= 1 or a non-empty list of integers >= 0")
+    replicates = list(range(seeds)) if isinstance(seeds, int) else list(seeds)
+    if len(set(replicates)) != len(replicates):
+        raise ConfigError(f"{src}: seeds = {seeds!r}: a seed is listed twice")
+    master = data.get("seed", 0)
+    if isinstance(master, bool) or not isinstance(master, int) or master < 0:
+        raise ConfigError(f"{src}: seed = {master!r}: must be an integer >= 0")
+    probe = data.get("probe_every", 10)
+    if isinstance(probe, bool) or not isinstance(probe, int) or probe < 1:
+        raise ConfigError(f"{src}: probe_every = {probe!r}: must be an integer >= 1")
+    base = data.get("base", {})
+    if not isinstance(base, dict):
+        raise ConfigError(f"{src}: [base] must be a table of {cls.__name__} options")
+    for name in base:
+        _check_name(cls, name, f"{src}: [base]")
+    grid = _flatten(data.get("grid", {}))
+    for name, values in grid.items():
+        _check_name(cls, name, f"{src}: [grid]")
+        if not isinstance(values, list):
+            raise ConfigError(f"{src}: [grid] {name} = {values!r}: must be a list of values")
+        if not values:
+            raise ConfigError(f"{src}: [grid] {name} = []: must name at least one value")
+    rnd = dict(data.get("random", {}))
+    count = rnd.pop("count", 0)
+    if rnd and (isinstance(count, bool) or not isinstance(count, int) or count < 1):
+        raise ConfigError(f"{src}: [random] count = {count!r}: must be an integer >= 1")
+    rnd = _flatten(rnd)
+    for name, d in rnd.items():
+        _check_name(cls, name, f"{src}: [random]")
+        if name in grid:
+            raise ConfigError(f"{src}: {name!r} is both in [grid] and in [random]")
+        if isinstance(d, list):
+            if not d:
+                raise ConfigError(f"{src}: [random] {name} = []: must name at least one choice")
+            continue
+        if not isinstance(d, dict) or set(d) - {"low", "high", "log", "int"} or not {"low", "high"} <= set(d):
+            raise ConfigError(f"{src}: [random] {name} = {d!r}: must be a list of choices or "
+                              "{ low = …, high = … } (optional log = true, int = true)")
+        lo, hi = d["low"], d["high"]
+        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (lo, hi)) \
+                or not lo < hi or (d.get("log") and lo <= 0):
+            raise ConfigError(f"{src}: [random] {name}: needs finite low < high (and low > 0 with log), got "
+                              f"low = {lo!r}, high = {hi!r}")
+    return Spec(experiment, base, grid, rnd, int(count), replicates, int(master), int(probe), src)
+
+
+# -- cells ---------------------------------------------------------------------------------------
+@dataclass
+class Cell:
+    params: dict  # dotted name -> value
+    replicate: int
+    key: str  # canonical JSON of params and replicate
+    id: str  # a short hash of the key: the row's file name
+    seed: int  # from the master seed and the key
+
+
+def _draws(spec: Spec) -> list[dict]:
+    if not spec.random:
+        return [{}]
+    rng = np.random.Generator(np.random.PCG64(np.random.SeedSequence([spec.seed, 0x5EED])))
+    out = []
+    for _ in range(spec.count):
+        d = {}
+        for name, r in sorted(spec.random.items()):
+            if isinstance(r, list):
+                d[name] = r[int(rng.integers(len(r)))]
+            elif r.get("int"):
+                d[name] = int(rng.integers(int(r["low"]), int(r["high"]) + 1))
+            elif r.get("log"):
+                d[name] = float(math.exp(rng.uniform(math.log(r["low"]), math.log(r["high"]))))
+            else:
+                d[name] = float(rng.uniform(r["low"], r["high"]))
+        out.append(d)
+    return out
+
+
+def cell_seed(master: int, key: str) -> int:
+    """The cell's seed: ``SeedSequence(master, spawn_key=…)`` of the key's SHA-256 words."""
+    words = np.frombuffer(hashlib.sha256(key.encode()).digest()[:16], dtype=np.uint32).tolist()
+    return int(np.random.SeedSequence(master, spawn_key=tuple(words)).generate_state(1)[0])
+
+
+def cells(spec: Spec) -> list[Cell]:
+    names = sorted(spec.grid)
+    points = [dict(zip(names, combo)) for combo in itertools.product(*(spec.grid[n] for n in names))]
+    out = []
+    for point in points:
+        for draw in _draws(spec):
+            params = {**point, **draw}
+            for r in spec.replicates:
+                key = json.dumps({"params": params, "replicate": r}, sort_keys=True)
+                out.append(Cell(params, r, key, hashlib.sha256(key.encode()).hexdigest()[:16],
+                                cell_seed(spec.seed, key)))
+    return out
+
+
+def cell_config(spec: Spec, cell: Cell) -> dict:
+    """The experiment's config, as a dict, for one cell: base, then the cell's parameters, then its seed."""
+    data = json.loads(json.dumps(spec.base))
+    for name, value in cell.params.items():
+        head, _, rest = name.partition(".")
+        if rest:
+            data.setdefault(head, {})[rest] = value
+        else:
+            data[head] = value
+    data["seed"] = cell.seed
+    return data
+
+
+def check_cells(spec: Spec, todo: list[Cell]) -> None:
+    """Every cell's config built and checked before anything runs; the first bad one is named."""
+    cls = _cls(spec.experiment)
+    seen = set()
+    for cell in todo:
+        key = json.dumps(cell.params, sort_keys=True)
+        if key in seen:
+            continue
+        seen.add(key)
+        try:
+            from_dict(cls, cell_config(spec, cell), f"{spec.source}: cell {cell.params}")
+        except ConfigError as exc:
+            raise ConfigError(str(exc)) from None
+
+
+# -- one cell ------------------------------------------------------------------------------------
+def _learn_metrics(cfg, out: Path, probe_every: int) -> tuple[dict, list]:
+    from learning import evaluate
+    from . import learn
+    algo = cfg.algorithm[0]
+    probe_env, _ = learn.build(cfg, algo)
+    first = [math.nan]
+
+    def probe(ep, stats, agent):
+        if math.isnan(first[0]) and (ep + 1) % probe_every == 0:
+            e = evaluate(probe_env, agent, 1, seed=cfg.seed + 20_000 + ep, max_steps=cfg.max_steps)
+            if e.success_rate > 0:
+                first[0] = float(ep + 1)
+
+    run = learn.run_one(cfg, out=out, stem="cell", on_episode=probe)
+    probe_env.close()
+    r, e = run.result.returns, run.evaluation
+    tail = r[-max(1, len(r) // 10):]
+    return ({"final_return": float(tail.mean()), "mean_return": float(r.mean()), "eval_return": e.mean_return,
+             "success_rate": e.success_rate, "episodes_to_success": first[0], "train_steps": int(run.result.steps)},
+            r.tolist())
+
+
+def _flat(rows: list[dict], keys: list[str], columns: dict[str, str]) -> dict:
+    """One row's metrics, or several rows' under ``label.metric`` (label from ``keys``)."""
+    if len(rows) == 1:
+        return {new: rows[0][old] for new, old in columns.items()}
+    out = {}
+    for row in rows:
+        label = ".".join(str(row[k]) for k in keys if row.get(k) not in (None, ""))
+        out.update({f"{label}.{new}": row[old] for new, old in columns.items()})
+    return out
+
+
+def _experiment_metrics(experiment: str, cfg, out: Path, probe_every: int) -> tuple[dict, list | None]:
+    if experiment == "learn":
+        return _learn_metrics(cfg, out, probe_every)
+    if experiment == "estimate":
+        from . import estimate
+        result, _, _ = estimate.run(cfg, out=out, stem="cell")
+        return _flat(result.rows, ["scenario", "filter", "particles"],
+                     {"rmse": "pos_rmse", "vel_rmse": "vel_rmse", "nees": "nees", "nis": "nis",
+                      "loglik": "loglik"}), None
+    if experiment == "localize":
+        from . import localize
+        _, rows, _ = localize.run(cfg, out=out, stem="cell")
+        rows = [r for r in rows if not r.get("note")]
+        return _flat(rows, ["method"], {"success": "success", "rmse": "rmse", "converge": "converge_median",
+                                        "heading_deg": "heading_deg"}), None
+    from . import identify
+    post, comparison, _ = identify.run(cfg, out=out, stem="cell")
+    s = post.summary()
+    return {"damping": s["damping"]["mean"], "damping_error": abs(s["damping"]["mean"] - s["damping"]["true"]),
+            "sigma": s["sigma"]["mean"], "tuned_rmse": comparison["tuned"]["pos_rmse"]
+            if "tuned" in comparison else math.nan}, None
+
+
+def run_cell(job: dict) -> dict:
+    """One cell, in a worker: build its config, run it, return its row (never raises)."""
+    t0 = time.perf_counter()
+    row = {"cell": job["id"], "replicate": job["replicate"], "seed": job["seed"], **job["params"]}
+    scratch = Path(job["record_dir"]) / job["id"] if job["record_dir"] else Path(tempfile.mkdtemp(prefix="cell-"))
+    try:
+        cfg = from_dict(_cls(job["experiment"]), job["config"], f"cell {job['id']}")
+        metrics, curve = _experiment_metrics(job["experiment"], cfg, scratch, job["probe_every"])
+        row.update(metrics, status="ok", error="")
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # a failed cell is a row, not the end of the sweep
+        curve = None
+        row.update(status="failed", error=f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+    finally:
+        if not job["record_dir"]:
+            shutil.rmtree(scratch, ignore_errors=True)
+    row["wall_time"] = time.perf_counter() - t0
+    row["_curve"] = curve
+    return row
+
+
+# -- results -------------------------------------------------------------------------------------
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+def _jsonable(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None if math.isnan(v) else v
+    return v
+
+
+def save_row(out: Path, row: dict) -> None:
+    _write_atomic(out / "cells" / f"{row['cell']}.json", json.dumps({k: _jsonable(v) for k, v in row.items()}))
+
+
+def load_rows(out: Path) -> dict[str, dict]:
+    rows = {}
+    for p in sorted((out / "cells").glob("*.json")):
+        try:
+            row = json.loads(p.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            continue  # a row is written atomically; anything else there is not one
+        rows[row["cell"]] = {k: (math.nan if v is None and k != "_curve" else v) for k, v in row.items()}
+    return rows
+
+
+def _ci(values: np.ndarray) -> float:
+    v = values[np.isfinite(values)]
+    return float(1.96 * v.std(ddof=1) / math.sqrt(len(v))) if len(v) > 1 else math.nan
+
+
+def groups(rows: list[dict], params: list[str]) -> list[dict]:
+    """Rows differing only by seed, each group's metrics as mean and 95% CI."""
+    skip = {"cell", "replicate", "seed", "status", "error", "wall_time", "_curve", *params}
+    by: dict = {}
+    for row in rows:
+        by.setdefault(json.dumps([row.get(p) for p in params]), []).append(row)
+    out = []
+    for key, members in by.items():
+        ok = [r for r in members if r["status"] == "ok"]
+        g = {"params": dict(zip(params, json.loads(key))), "cells": len(members), "failed": len(members) - len(ok)}
+        metrics = sorted({k for r in ok for k in r if k not in skip and isinstance(r[k], (int, float))})
+        for m in metrics:
+            v = np.array([float(r.get(m, math.nan)) for r in ok])
+            g[m] = float(np.nanmean(v)) if np.isfinite(v).any() else math.nan
+            g[m + "_ci"] = _ci(v)
+        curves = [r["_curve"] for r in ok if r.get("_curve")]
+        g["_curves"] = curves
+        out.append(g)
+    return out
+
+
+def _columns(experiment: str, g: dict) -> list[tuple[str, bool | None]]:
+    """The group's metric columns in :data:`METRICS` order (with any ``label.`` prefixes), then the rest."""
+    names = [k for k in g if k not in ("params", "cells", "failed", "_curves") and not k.endswith("_ci")]
+    out = []
+    for metric, larger in METRICS[experiment]:
+        out += [(k, larger) for k in names if k == metric or k.endswith("." + metric)]
+    return out + [(k, None) for k in names if k not in {c for c, _ in out}]
+
+
+def rank(experiment: str, gs: list[dict]) -> list[dict]:
+    """Best first: by the first ranked metric, ties broken by the next; NaN last."""
+    if not gs:
+        return gs
+    keys = [(k, larger) for k, larger in _columns(experiment, gs[0]) if larger is not None]
+
+    def order(g):
+        out = []
+        for k, larger in keys:
+            v = g.get(k, math.nan)
+            out += [math.isnan(v), 0.0 if math.isnan(v) else (-v if larger else v)]
+        return out
+    return sorted(gs, key=order)
+
+
+def markdown(experiment: str, gs: list[dict], params: list[str], *, width: int = 6) -> str:
+    """The groups as a markdown table: parameters, cells, the first ``width`` metrics (mean ± 95% CI)."""
+    if not gs:
+        return "(no cells)"
+    metrics = [k for k, _ in _columns(experiment, gs[0])][:width]
+    lines = ["| " + " | ".join(params + ["cells"] + metrics) + " |",
+             "|" + "---|" * len(params) + "---:|" + "---:|" * len(metrics)]
+    for g in gs:
+        cells_ = f"{g['cells']}" + (f" ({g['failed']} failed)" if g["failed"] else "")
+        vals = []
+        for m in metrics:
+            v, ci = g.get(m, math.nan), g.get(m + "_ci", math.nan)
+            vals.append("—" if math.isnan(v) else f"{v:.4g}" + ("" if math.isnan(ci) else f" ± {ci:.2g}"))
+        lines.append("| " + " | ".join([str(g["params"][p]) for p in params] + [cells_] + vals) + " |")
+    return "\n".join(lines)
+
+
+def write_table(out: Path, rows: list[dict]) -> tuple[Path, Path]:
+    import csv
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    keys = list(dict.fromkeys(k for r in rows for k in r if k != "_curve"))
+    cols = {}
+    for k in keys:
+        vals = [r.get(k) for r in rows]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) or v is None for v in vals):
+            vals = [math.nan if v is None else v for v in vals]
+            cols[k] = pa.array(vals, type=pa.int64() if all(isinstance(v, int) for v in vals) else pa.float64())
+        else:
+            cols[k] = pa.array([None if v is None else str(v) for v in vals], type=pa.string())
+    table = pa.table(cols)
+    parquet = out / "results.parquet"
+    tmp = out / ".results.parquet.tmp"
+    pq.write_table(table, tmp)
+    os.replace(tmp, parquet)
+    csv_path = out / "results.csv"
+    with open(out / ".results.csv.tmp", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(out / ".results.csv.tmp", csv_path)
+    return parquet, csv_path
+
+
+# -- the summary recording -----------------------------------------------------------------------
+SWEEP = "sweep"
+
+
+def group_label(params: dict) -> str:
+    return ", ".join(f"{k}={v}" for k, v in params.items()) or "all"
+
+
+def log_summary(path: Path, spec: Spec, gs: list[dict], metadata: dict) -> Path:
+    """Per group (best first) ``/sweep/gK/label`` (its parameters, static text), ``/sweep/gK/return``
+    ``[mean − ci, mean, mean + ci]`` on the ``episode`` timeline (learn sweeps), and
+    ``/sweep/gK/METRIC`` ``[mean, ci]`` at step 0."""
+    import rerun as rr
+
+    from sim.recording import Recorder
+    with Recorder(path, metadata={"kind": "sweep", "experiment": spec.experiment, **metadata}) as recorder:
+        for i, g in enumerate(gs):
+            base = f"{SWEEP}/g{i}"
+            recorder.static(f"{base}/label", rr.TextDocument(group_label(g["params"])))
+            curves = [c for c in g["_curves"] if c]
+            if curves:
+                n = min(len(c) for c in curves)
+                arr = np.array([c[:n] for c in curves], dtype=np.float64)
+                mean = arr.mean(axis=0)
+                ci = 1.96 * arr.std(axis=0, ddof=1) / math.sqrt(len(arr)) if len(arr) > 1 else np.zeros(n)
+                recorder.columns(f"{base}/return", np.column_stack([mean - ci, mean, mean + ci]),
+                                 episode=np.arange(n))
+            for m, v in g.items():
+                if m in ("params", "cells", "failed", "_curves") or m.endswith("_ci"):
+                    continue
+                recorder.log(f"{base}/{m}", rr.Scalars([v, g.get(m + "_ci", math.nan)]), step=0)
+    return path
+
+
+def read_summary_curves(rec) -> dict[str, np.ndarray]:
+    """``{group label: (n, 3) [lo, mean, hi]}`` from a sweep's summary recording, best group first."""
+    out = {}
+    prefix = f"/{SWEEP}/g"
+    found = [e for e in rec.entities if e.startswith(prefix) and e.endswith("/return")]
+    for entity in sorted(found, key=lambda e: int(e[len(prefix):-len("/return")])):
+        label = rec.text(entity[:-len("/return")] + "/label") or entity
+        out[label] = rec.series(entity)[1]
+    return out
+
+
+# -- the sweep -----------------------------------------------------------------------------------
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a sweep, after the rows so far were kept; the message says how to resume."""
+
+
+def _spec_changes(old: dict, new: dict, prefix: str = "") -> list[str]:
+    names = []
+    for k in sorted(set(old) | set(new)):
+        a, b = old.get(k), new.get(k)
+        if isinstance(a, dict) and isinstance(b, dict):
+            names += _spec_changes(a, b, f"{prefix}{k}.")
+        elif a != b:
+            names.append(f"{prefix}{k} ({json.dumps(a)} → {json.dumps(b)})")
+    return names
+
+
+def prepare(spec: Spec, out: Path, *, max_cells: int) -> list[Cell]:
+    """All cells, checked; ``out`` claimed for this spec (a different spec there is refused)."""
+    every = cells(spec)
+    if len(every) > max_cells:
+        raise ConfigError(f"{spec.source}: {len(every):,} cells (grid points × draws × seeds) is more than "
+                          f"--max-cells {max_cells:,}")
+    check_cells(spec, every)
+    out.mkdir(parents=True, exist_ok=True)
+    stored = out / "sweep.json"
+    canon = spec.canonical()
+    if stored.exists():
+        old = json.loads(stored.read_text(encoding="utf-8"))
+        changes = _spec_changes(old, canon)
+        if changes:
+            raise ConfigError(f"{out} holds a sweep of another spec: changed {'; '.join(changes)} (use another "
+                              "--out, or the old spec to resume)")
+    else:
+        _write_atomic(stored, json.dumps(canon, indent=2, sort_keys=True))
+    (out / "cells").mkdir(exist_ok=True)
+    return every
+
+
+def _jobs(spec: Spec, todo: list[Cell], record_dir: Path | None) -> list[dict]:
+    return [{"id": c.id, "replicate": c.replicate, "seed": c.seed, "params": c.params, "experiment": spec.experiment,
+             "config": cell_config(spec, c), "probe_every": spec.probe_every,
+             "record_dir": str(record_dir) if record_dir else None} for c in todo]
+
+
+def execute(spec: Spec, out: Path, todo: list[Cell], *, backend: str, workers: int, ray_address: str | None,
+            record: str, progress: bool, on_row=None) -> None:
+    """Run ``todo``; each row is saved as it comes. Ctrl-C ends the workers and raises SweepInterrupted."""
+    from tqdm import tqdm
+
+    record_dir = out / "cells-rrd" if record == "all" else None
+    if record_dir:
+        record_dir.mkdir(exist_ok=True)
+    jobs = _jobs(spec, todo, record_dir)
+    # tqdm's default lock is a multiprocessing semaphore, which spawned workers' resource tracker then
+    # reports as leaked at exit; the bar lives in this process only, so a thread lock does
+    tqdm.set_lock(threading.RLock())
+    bar = tqdm(total=len(jobs), unit="cell", disable=not progress, smoothing=0.1)
+    failed = 0
+
+    def done(row):
+        nonlocal failed
+        save_row(out, row)
+        failed += row["status"] != "ok"
+        bar.update(1)
+        bar.set_postfix(failed=failed)
+        if on_row:
+            on_row(row)
+
+    try:
+        if backend == "serial" or not jobs:
+            for job in jobs:
+                done(run_cell(job))
+        elif backend == "process":
+            # spawn, not fork: a forked MuJoCo or rerun thread state is not safe to carry into a worker
+            with multiprocessing.get_context("spawn").Pool(workers) as pool:
+                try:
+                    for row in pool.imap_unordered(run_cell, jobs, chunksize=1):
+                        done(row)
+                except BaseException:
+                    pool.terminate()
+                    raise
+        else:
+            _execute_ray(jobs, workers, ray_address, done)
+    except KeyboardInterrupt:
+        bar.close()
+        raise SweepInterrupted(f"interrupted: {len(load_rows(out))} of the sweep's cells are kept in {out}; run the "
+                               "same command again to run the rest") from None
+    bar.close()
+
+
+def _execute_ray(jobs: list[dict], workers: int, address: str | None, done) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError('--backend ray needs Ray: pip install ".[ray]"') from None
+    started = not ray.is_initialized()
+    if started:
+        if address:
+            ray.init(address=address, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+    try:
+        remote = ray.remote(num_cpus=1)(run_cell)
+        pending = [remote.remote(job) for job in jobs]
+        try:
+            while pending:
+                ready, pending = ray.wait(pending, num_returns=1)
+                for ref in ready:
+                    done(ray.get(ref))
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def sweep(spec: Spec, out: Path, *, backend: str = "process", workers: int | None = None,
+          ray_address: str | None = None, record: str = "none", max_cells: int = 10_000, retry_failed: bool = False,
+          progress: bool = False, metadata: dict | None = None) -> dict:
+    """Run the missing cells of ``spec`` into ``out``; write the table and (``record``) the summary."""
+    workers = workers or os.cpu_count() or 1
+    every = prepare(spec, out, max_cells=max_cells)
+    have = load_rows(out)
+    keep = {k: r for k, r in have.items() if not (retry_failed and r["status"] != "ok")}
+    todo = [c for c in every if c.id not in keep]
+    t0 = time.perf_counter()
+    execute(spec, out, todo, backend=backend, workers=workers, ray_address=ray_address, record=record,
+            progress=progress)
+    elapsed = time.perf_counter() - t0
+    ids = {c.id for c in every}
+    rows_by_id = load_rows(out)
+    rows = [rows_by_id[c.id] for c in every if c.id in rows_by_id]
+    assert len(rows) == len(ids)
+    params = sorted(spec.grid) + sorted(spec.random)
+    parquet, csv_path = write_table(out, rows)
+    gs = rank(spec.experiment, groups(rows, params))
+    table = markdown(spec.experiment, gs, params)
+    _write_atomic(out / "summary.md", table + "\n")
+    summary = None
+    if record in ("summary", "all"):
+        summary = out / "summary.rrd"
+        if summary.exists():
+            summary.unlink()
+        log_summary(summary, spec, gs, metadata or {})
+    return {"cells": len(rows), "ran": len(todo), "failed": sum(r["status"] != "ok" for r in rows),
+            "elapsed": elapsed, "table": table, "parquet": parquet, "csv": csv_path, "summary": summary,
+            "rows": rows, "groups": gs}
+

@@ -1,0 +1,230 @@
+"""Sweeps: the spec's checks, cell seeds, backends that agree bit for bit, resuming, failures."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from testbed import sweep
+
+SPEC = """
+experiment = "learn"
+seeds = 3
+seed = 7
+
+[base]
+env = "testbed/Maze-v0"
+episodes = 30
+eval_episodes = 3
+env_kwargs = { layout = "grid3x3", slip = 0.2 }
+
+[grid]
+alpha = [0.1, 0.5]
+algorithm = ["q-learning", "sarsa"]
+"""
+
+
+def _spec(tmp_path, text=SPEC, name="spec.toml") -> Path:
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def _cli(*args, cwd=None, **kw):
+    return subprocess.run([sys.executable, "-m", "testbed.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, **kw)
+
+
+def _table(rows):
+    """The rows less the wall time, keyed by cell."""
+    return {r["cell"]: {k: v for k, v in r.items() if k != "wall_time"} for r in rows}
+
+
+def test_cell_seeds_come_from_the_master_seed_and_the_key_alone(tmp_path):
+    spec = sweep.load_spec(_spec(tmp_path))
+    cells = sweep.cells(spec)
+    assert len(cells) == 12 and len({c.id for c in cells}) == 12 and len({c.seed for c in cells}) == 12
+    again = {c.id: c.seed for c in reversed(sweep.cells(spec))}
+    assert all(again[c.id] == c.seed for c in cells)
+    c = cells[0]
+    assert c.seed == sweep.cell_seed(7, c.key) and sweep.cell_seed(8, c.key) != c.seed
+    # a cell keeps its seed when the grid around it grows
+    bigger = sweep.load_spec(_spec(tmp_path, SPEC.replace("[0.1, 0.5]", "[0.1, 0.3, 0.5]"), "b.toml"))
+    seeds = {x.id: x.seed for x in sweep.cells(bigger)}
+    assert all(seeds[x.id] == x.seed for x in cells)
+    cfg = sweep.cell_config(spec, c)
+    assert cfg["seed"] == c.seed and cfg["env_kwargs"] == {"layout": "grid3x3", "slip": 0.2}
+
+
+def test_dotted_grid_keys_reach_into_tables(tmp_path):
+    text = SPEC.replace('algorithm = ["q-learning", "sarsa"]', '"env_kwargs.layout" = ["grid3x3", "old_town"]')
+    spec = sweep.load_spec(_spec(tmp_path, text))
+    layouts = {sweep.cell_config(spec, c)["env_kwargs"]["layout"] for c in sweep.cells(spec)}
+    assert layouts == {"grid3x3", "old_town"}
+    assert all(sweep.cell_config(spec, c)["env_kwargs"]["slip"] == 0.2 for c in sweep.cells(spec))
+
+
+def test_random_draws_are_seeded_and_in_range(tmp_path):
+    text = SPEC + "\n[random]\ncount = 4\ngamma = { low = 0.9, high = 0.99 }\nepsilon = { low = 0.01, high = 0.3, log = true }\n"
+    spec = sweep.load_spec(_spec(tmp_path, text))
+    cells = sweep.cells(spec)
+    assert len(cells) == 4 * 4 * 3
+    gammas = {c.params["gamma"] for c in cells}
+    assert len(gammas) == 4 and all(0.9 <= g <= 0.99 for g in gammas)
+    assert [c.seed for c in cells] == [c.seed for c in sweep.cells(sweep.load_spec(_spec(tmp_path, text)))]
+
+
+@pytest.mark.parametrize("text, message", [
+    (SPEC.replace("alpha = [0.1, 0.5]", "alhpa = [0.1]"), "unknown parameter 'alhpa' for LearnConfig"),
+    (SPEC.replace("alpha = [0.1, 0.5]", "alpha = []"), "[grid] alpha = []: must name at least one value"),
+    (SPEC.replace("alpha = [0.1, 0.5]", "alpha = 0.1"), "[grid] alpha = 0.1: must be a list of values"),
+    (SPEC.replace("alpha = [0.1, 0.5]", "alpha = [0.1, 1.5]"), "alpha = 1.5: must be in"),
+    (SPEC.replace("alpha = [0.1, 0.5]", "seed = [1, 2]"), "'seed' is set by the sweep"),
+    (SPEC.replace("seeds = 3", "seeds = 0"), "seeds = 0: must be a count >= 1"),
+    (SPEC.replace('experiment = "learn"', 'experiment = "learnn"'), "experiment = 'learnn': must be one of"),
+    ("workers = 4\n" + SPEC, "unknown key 'workers'"),
+    (SPEC.replace('algorithm = ["q-learning", "sarsa"]', '"alpha.x" = [1]'), "alpha is not a table"),
+])
+def test_a_bad_spec_is_refused_before_anything_runs(tmp_path, text, message):
+    out = tmp_path / "out"
+    res = _cli("sweep", _spec(tmp_path, text), "--out", out, "--quiet")
+    assert res.returncode == 2 and message in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and res.stdout == "" and not out.exists()
+
+
+def test_max_cells_guards_the_grid(tmp_path):
+    res = _cli("sweep", _spec(tmp_path), "--out", tmp_path / "out", "--max-cells", "10", "--quiet")
+    assert res.returncode == 2 and "12 cells (grid points × draws × seeds) is more than --max-cells 10" in res.stderr
+
+
+def test_serial_and_process_backends_give_the_same_table(tmp_path):
+    spec = sweep.load_spec(_spec(tmp_path))
+    serial = sweep.sweep(spec, tmp_path / "serial", backend="serial")
+    pool = sweep.sweep(spec, tmp_path / "pool", backend="process", workers=2)
+    assert serial["failed"] == 0 and serial["cells"] == 12
+    assert _table(serial["rows"]) == _table(pool["rows"])
+    rows = serial["rows"]
+    assert all(0.0 <= r["success_rate"] <= 1.0 and math.isfinite(r["mean_return"]) for r in rows)
+    # one group per grid point, ranked best first by greedy success then episodes to it
+    gs = serial["groups"]
+    assert len(gs) == 4 and all(g["cells"] == 3 for g in gs)
+    keys = [(-g["success_rate"], g["episodes_to_success"]) for g in gs]
+    assert keys == sorted(keys)
+    g = gs[0]
+    members = [r for r in rows if r["alpha"] == g["params"]["alpha"] and r["algorithm"] == g["params"]["algorithm"]]
+    assert g["mean_return"] == pytest.approx(sum(r["mean_return"] for r in members) / 3)
+    import pyarrow.parquet as pq
+    t = pq.read_table(tmp_path / "serial" / "results.parquet")
+    assert t.num_rows == 12 and {"alpha", "algorithm", "seed", "replicate", "success_rate", "wall_time",
+                                 "status"} <= set(t.column_names)
+    again = sweep.sweep(spec, tmp_path / "serial", backend="serial")
+    assert again["ran"] == 0 and _table(again["rows"]) == _table(rows)  # nothing left to run
+
+
+def test_a_changed_spec_in_the_same_folder_is_refused(tmp_path):
+    out = tmp_path / "out"
+    spec = sweep.load_spec(_spec(tmp_path, SPEC.replace("seeds = 3", "seeds = 1")))
+    sweep.sweep(spec, out, backend="serial")
+    changed = sweep.load_spec(_spec(tmp_path, SPEC.replace("seeds = 3", "seeds = 1").replace("episodes = 30",
+                                                                                           "episodes = 31"), "c.toml"))
+    with pytest.raises(sweep.ConfigError, match=r"changed base.episodes \(30 → 31\)"):
+        sweep.sweep(changed, out, backend="serial")
+
+
+def test_a_failing_cell_is_a_row_and_the_sweep_goes_on(tmp_path, monkeypatch):
+    real = sweep._experiment_metrics
+
+    def flaky(experiment, cfg, out, probe_every):
+        if cfg.alpha == 0.5 and cfg.algorithm == ["sarsa"]:
+            raise RuntimeError("the world fell over\nsecond line")
+        return real(experiment, cfg, out, probe_every)
+
+    monkeypatch.setattr(sweep, "_experiment_metrics", flaky)
+    spec = sweep.load_spec(_spec(tmp_path))
+    res = sweep.sweep(spec, tmp_path / "out", backend="serial")
+    bad = [r for r in res["rows"] if r["status"] == "failed"]
+    assert res["failed"] == 3 and len(bad) == 3 and res["cells"] == 12
+    assert all(r["error"] == "RuntimeError: the world fell over" for r in bad)
+    assert any(g["failed"] == 3 for g in res["groups"])
+    monkeypatch.setattr(sweep, "_experiment_metrics", real)
+    retry = sweep.sweep(spec, tmp_path / "out", backend="serial", retry_failed=True)
+    assert retry["ran"] == 3 and retry["failed"] == 0
+
+
+def test_the_exit_code_counts_the_failed_cells(tmp_path):
+    text = SPEC.replace("seeds = 3", "seeds = 2").replace('algorithm = ["q-learning", "sarsa"]',
+                                                          '"env_kwargs.frame_skip" = [20, 0]')
+    # frame_skip = 0 passes the sweep's checks (the kwarg exists, its type is right) and fails in the env
+    res = _cli("sweep", _spec(tmp_path, text), "--out", tmp_path / "out", "--backend", "serial", "--quiet")
+    assert res.returncode == 4, res.stderr
+    assert "4 cells failed" in res.stdout and "| 0.1 | 0 | 2 (2 failed) |" in res.stdout
+    rows = sweep.load_rows(tmp_path / "out").values()
+    assert sum("frame_skip must be an integer >= 1, got 0" in r["error"] for r in rows) == 4
+
+
+def test_a_sweep_killed_at_any_moment_resumes_with_one_row_per_cell(tmp_path):
+    spec_path = _spec(tmp_path)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "testbed.cli", "sweep", str(spec_path), "--out", str(out),
+                             "--backend", "serial", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "cells").glob("*.json"))) < 4:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    before = len(list((out / "cells").glob("*.json")))
+    assert 4 <= before < 12
+    res = _cli("sweep", spec_path, "--out", out, "--backend", "process", "--workers", "2", "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert f"12 cells, {12 - before} run now" in res.stdout
+    rows = [json.loads(p.read_text()) for p in (out / "cells").glob("*.json")]
+    assert len(rows) == 12 and len({r["cell"] for r in rows}) == 12
+    assert not list((out / "cells").glob(".*.tmp"))
+    clean = sweep.sweep(sweep.load_spec(spec_path), tmp_path / "clean", backend="serial")
+    assert _table(sweep.load_rows(out).values()) == _table(sweep.load_rows(tmp_path / "clean").values())
+    assert clean["cells"] == 12
+
+
+def test_ctrl_c_keeps_the_rows_and_says_how_to_resume(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "testbed.cli", "sweep", str(_spec(tmp_path)), "--out", str(out),
+                             "--workers", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "cells").glob("*.json"))) < 2:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "run the same command again to run the rest" in err
+    kept = len(list((out / "cells").glob("*.json")))
+    assert kept >= 2
+
+
+def test_the_summary_recording_holds_every_groups_band(tmp_path):
+    from sim.recording import read_recording
+    spec = sweep.load_spec(_spec(tmp_path, SPEC.replace("seeds = 3", "seeds = 2")))
+    res = sweep.sweep(spec, tmp_path / "out", backend="serial", record="all")
+    rec = read_recording(res["summary"])
+    curves = sweep.read_summary_curves(rec)
+    assert len(curves) == 4 and rec.metadata["kind"] == "sweep"
+    first = res["groups"][0]
+    label = ", ".join(f"{k}={v}" for k, v in first["params"].items())
+    band = curves[label]
+    assert band.shape == (30, 3) and (band[:, 0] <= band[:, 1]).all() and (band[:, 1] <= band[:, 2]).all()
+    assert band[:, 1] == pytest.approx(sum(__import__("numpy").array(c) for c in first["_curves"]) / 2)
+    assert len(list((tmp_path / "out" / "cells-rrd").glob("*/cell.rrd"))) == 8
+
+
+@pytest.mark.ray
+def test_ray_gives_the_same_table_as_the_process_pool(tmp_path):
+    pytest.importorskip("ray")
+    spec = sweep.load_spec(_spec(tmp_path, SPEC.replace("seeds = 3", "seeds = 2")))
+    pool = sweep.sweep(spec, tmp_path / "pool", backend="process", workers=2)
+    ray = sweep.sweep(spec, tmp_path / "ray", backend="ray", workers=2)
+    assert ray["failed"] == 0 and _table(ray["rows"]) == _table(pool["rows"])
