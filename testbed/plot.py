@@ -132,15 +132,17 @@ def _identify(plt, rec):
     return fig
 
 
-def _sweep(plt, rec):
+def _sweep(plt, rec, window: int):
     from .sweep import read_summary_curves
     curves = read_summary_curves(rec)
     fig, ax = plt.subplots(figsize=(8, 4.5))
     for label, band in curves.items():
-        x = np.arange(len(band))
+        w = max(1, min(window, len(band) // 5))
+        band = np.column_stack([np.convolve(band[:, j], np.ones(w) / w, mode="valid") for j in range(3)])
+        x = np.arange(len(band)) + w - 1
         line, = ax.plot(x, band[:, 1], lw=1.2, label=label)
         ax.fill_between(x, band[:, 0], band[:, 2], color=line.get_color(), alpha=0.2, lw=0)
-    ax.set(xlabel="episode", ylabel="training return (mean, 95% band over seeds)",
+    ax.set(xlabel="episode", ylabel="training return (rolling mean; 95% band over seeds)",
            title=f"sweep: {rec.metadata.get('experiment', '')}, {len(curves)} groups")
     ax.legend(fontsize=7)
     return fig
@@ -165,7 +167,7 @@ def plot(recs: list, out: Path, *, window: int = 20) -> Path:
         from .sweep import read_summary_curves
         if not read_summary_curves(recs[0]):
             raise ValueError(f"{recs[0].path}: a sweep summary with no curves (only learn sweeps have them)")
-        fig = _sweep(plt, recs[0])
+        fig = _sweep(plt, recs[0], window)
     elif kind == "identify" and read_identification(recs[0]) is not None:
         fig = _identify(plt, recs[0])
     else:

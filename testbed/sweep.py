@@ -578,14 +578,7 @@ def execute(spec: Spec, out: Path, todo: list[Cell], *, backend: str, workers: i
             for job in jobs:
                 done(run_cell(job))
         elif backend == "process":
-            # spawn, not fork: a forked MuJoCo or rerun thread state is not safe to carry into a worker
-            with multiprocessing.get_context("spawn").Pool(workers) as pool:
-                try:
-                    for row in pool.imap_unordered(run_cell, jobs, chunksize=1):
-                        done(row)
-                except BaseException:
-                    pool.terminate()
-                    raise
+            _execute_pool(jobs, workers, done)
         else:
             _execute_ray(jobs, workers, ray_address, done)
     except KeyboardInterrupt:
@@ -593,6 +586,35 @@ def execute(spec: Spec, out: Path, todo: list[Cell], *, backend: str, workers: i
         raise SweepInterrupted(f"interrupted: {len(load_rows(out))} of the sweep's cells are kept in {out}; run the "
                                "same command again to run the rest") from None
     bar.close()
+
+
+def _execute_pool(jobs: list[dict], workers: int, done) -> None:
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    # spawn, not fork: a forked MuJoCo or rerun thread state is not safe to carry into a worker. The
+    # executor (not multiprocessing.Pool, which respawns a worker that dies on start-up and waits
+    # forever) raises BrokenProcessPool when a worker dies.
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    try:
+        queue = iter(jobs)
+        running = {pool.submit(run_cell, job) for job in itertools.islice(queue, 2 * workers)}
+        while running:
+            finished, running = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                done(fut.result())
+            running |= {pool.submit(run_cell, job) for job in itertools.islice(queue, len(finished))}
+    except BrokenProcessPool as exc:
+        raise RuntimeError(f"a sweep worker died ({exc}); the rows so far are kept, run the same command "
+                           "again to go on") from None
+    except BaseException:
+        # Python 3.11's executor has no public way to stop running workers (terminate_workers() is
+        # 3.14): end them through its process table, so that no cell goes on after Ctrl-C
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
 
 
 def _execute_ray(jobs: list[dict], workers: int, address: str | None, done) -> None:

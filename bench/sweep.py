@@ -1,0 +1,79 @@
+"""Sweep throughput: a 64-cell learning sweep, serial against the process pool (and Ray).
+
+    python bench/sweep.py [--workers 2] [--ray]
+
+The cells: Q-learning and SARSA × α ∈ {0.1, 0.3, 0.5, 0.7} × 8 seeds on Maze-v0 ``grid3x3``
+(slip 0.2, 120 episodes each). Both backends run the same cells into fresh folders in this
+run; the table is checked to be the same bit for bit. Target (issue 12): the process pool
+with 2 workers takes ≤ 0.6× the serial time on a 2-core machine. The overhead per cell —
+scheduling plus writing its row — is the wall time not spent inside the cells, per cell.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+try:
+    import _isolate  # noqa: F401
+except ImportError:  # a spawned sweep worker re-imports this file with bench/ already off its path
+    pass
+
+from testbed import sweep
+
+SPEC = """
+experiment = "learn"
+seeds = 8
+seed = 1
+
+[base]
+env = "testbed/Maze-v0"
+episodes = 120
+eval_episodes = 5
+env_kwargs = { layout = "grid3x3", slip = 0.2 }
+
+[grid]
+alpha = [0.1, 0.3, 0.5, 0.7]
+algorithm = ["q-learning", "sarsa"]
+"""
+
+
+def timed(spec, out: Path, **kw) -> tuple[float, dict]:
+    t0 = time.perf_counter()
+    res = sweep.sweep(spec, out, **kw)
+    return time.perf_counter() - t0, res
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--ray", action="store_true", help="also time the Ray backend (local cluster)")
+    args = p.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        path = tmp / "spec.toml"
+        path.write_text(SPEC)
+        spec = sweep.load_spec(path)
+        results = {}
+        for name, kw in [("serial", dict(backend="serial")),
+                         (f"process, {args.workers} workers", dict(backend="process", workers=args.workers))] + \
+                ([(f"ray, {args.workers} CPUs", dict(backend="ray", workers=args.workers))] if args.ray else []):
+            results[name] = timed(spec, tmp / name.split(",")[0], **kw)
+        base_t, base = results["serial"]
+        strip = [{k: v for k, v in r.items() if k != "wall_time"} for r in base["rows"]]
+        print(f"64-cell learning sweep (grid3x3, 120 episodes a cell), same run:")
+        for name, (t, res) in results.items():
+            inside = sum(r["wall_time"] for r in res["rows"])
+            workers = 1 if name == "serial" else args.workers
+            overhead = (t * workers - inside) / len(res["rows"])
+            same = [{k: v for k, v in r.items() if k != "wall_time"} for r in res["rows"]] == strip
+            print(f"  {name:22s} {t:6.2f} s  {t / base_t:5.2f}x serial  cell {1e3 * inside / len(res['rows']):6.1f} ms"
+                  f"  overhead {1e3 * overhead:6.1f} ms per cell  table same as serial: {same}")
+        print("  target: process pool <= 0.6x serial")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
