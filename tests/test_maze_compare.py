@@ -51,10 +51,13 @@ def test_open_moves_read_the_walls_from_the_robots_own_ranges():
 
 
 def test_the_kidnap_carries_the_robot_away_unannounced(labyrinth):
-    w = walk(labyrinth, steps=12, seed=3, kidnap=6)
     lay = labyrinth.lay
-    a, b = lay.free_cells[w.cells[5]], lay.free_cells[w.cells[6]]
-    assert w.actions[5] == 0 and abs(a[0] - b[0]) + abs(a[1] - b[1]) > 2
+    for seed in range(40):  # always more than two cells away
+        w = walk(labyrinth, steps=3, seed=seed, kidnap=2)
+        a, b = lay.free_cells[w.cells[1]], lay.free_cells[w.cells[2]]
+        assert abs(a[0] - b[0]) + abs(a[1] - b[1]) > 2, seed
+    w = walk(labyrinth, steps=12, seed=3, kidnap=6)
+    assert w.actions[5] == 0
     assert np.all(w.actions[np.arange(12) != 5] > 0)
     again = walk(labyrinth, steps=12, seed=3, kidnap=6)
     assert again.poses.tobytes() == w.poses.tobytes() and again.ranges.tobytes() == w.ranges.tobytes()
@@ -135,3 +138,23 @@ def test_the_recorded_cloud_reads_back(tmp_path):
     assert np.abs(np.angle(np.exp(1j * (poses[:, 2] - kept[4][0][:, 2])))).max() < 1e-5
     assert weights == pytest.approx(kept[4][1], rel=1e-5)
     assert rrd.with_suffix(".csv").read_text().startswith("method,")
+
+
+def test_kld_keeps_enough_particles_for_every_bin_it_kept(labyrinth):
+    """Candidates come in doubling batches: the count must cover the bins of all of them, not the last batch's."""
+    import math as m
+    from estimation.mcl import kld_count
+    walls = labyrinth.walls
+    rng = np.random.default_rng(0)
+    # 600 poses over three cells and every heading: a few hundred bins, several batches' worth
+    cells = np.array([[1.5, 9.5], [2.5, 9.5], [3.5, 9.5]])
+    init = np.column_stack([cells[rng.integers(3, size=600)] + rng.uniform(-0.3, 0.3, (600, 2)),
+                            rng.uniform(-m.pi, m.pi, 600)])
+    kld = KLD(min_particles=300, max_particles=50_000)
+    mcl = MCL(walls, n=600, slip=0.0, init=init, kld=kld, seed=1)
+    mcl.predict(0)
+    p = mcl.pf.particles
+    keys = {(int(np.floor(x / kld.bin_xy)), int(np.floor(y / kld.bin_xy)), int(np.floor((t + m.pi) / kld.bin_yaw)))
+            for x, y, t in p}
+    assert 600 < mcl.n < kld.max_particles
+    assert mcl.n >= kld_count(len(keys), kld.epsilon, kld.z)
