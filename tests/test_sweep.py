@@ -111,6 +111,9 @@ def test_serial_and_process_backends_give_the_same_table(tmp_path):
     assert _table(serial["rows"]) == _table(pool["rows"])
     rows = serial["rows"]
     assert all(0.0 <= r["success_rate"] <= 1.0 and math.isfinite(r["mean_return"]) for r in rows)
+    # the greedy probe runs every 10 episodes: a count of them, found in every cell that learned the way
+    found = [r["episodes_to_success"] for r in rows if r["success_rate"] == 1.0]
+    assert found and all(x % 10 == 0 and 10 <= x <= 30 for x in found)
     # one group per grid point, ranked best first by greedy success then episodes to it
     gs = serial["groups"]
     assert len(gs) == 4 and all(g["cells"] == 3 for g in gs)
@@ -217,7 +220,10 @@ def test_the_summary_recording_holds_every_groups_band(tmp_path):
     label = ", ".join(f"{k}={v}" for k, v in first["params"].items())
     band = curves[label]
     assert band.shape == (30, 3) and (band[:, 0] <= band[:, 1]).all() and (band[:, 1] <= band[:, 2]).all()
-    assert band[:, 1] == pytest.approx(sum(__import__("numpy").array(c) for c in first["_curves"]) / 2)
+    import numpy as np
+    curves = np.array(first["_curves"])
+    assert band[:, 1] == pytest.approx(curves.mean(axis=0))
+    assert band[:, 2] - band[:, 1] == pytest.approx(1.96 * curves.std(axis=0, ddof=1) / math.sqrt(2))
     assert len(list((tmp_path / "out" / "cells-rrd").glob("*/cell.rrd"))) == 8
 
 
@@ -228,3 +234,12 @@ def test_ray_gives_the_same_table_as_the_process_pool(tmp_path):
     pool = sweep.sweep(spec, tmp_path / "pool", backend="process", workers=2)
     ray = sweep.sweep(spec, tmp_path / "ray", backend="ray", workers=2)
     assert ray["failed"] == 0 and _table(ray["rows"]) == _table(pool["rows"])
+
+
+def test_groups_are_ranked_by_the_first_metric_then_the_next():
+    gs = [{"params": {"a": i}, "cells": 2, "failed": 0, "_curves": [], "success_rate": sr, "success_rate_ci": 0.0,
+           "episodes_to_success": ep, "episodes_to_success_ci": 0.0} for i, (sr, ep) in
+          enumerate([(0.5, 10.0), (1.0, 30.0), (1.0, 20.0), (float("nan"), 5.0), (0.0, 1.0)])]
+    assert [g["params"]["a"] for g in sweep.rank("learn", gs)] == [2, 1, 0, 4, 3]
+    est = [{"params": {"a": i}, "cells": 1, "failed": 0, "_curves": [], "rmse": v} for i, v in enumerate([0.3, 0.1, 0.2])]
+    assert [g["params"]["a"] for g in sweep.rank("estimate", est)] == [1, 2, 0]  # smaller RMSE first
