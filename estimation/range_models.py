@@ -9,7 +9,7 @@ robot's ``n`` readings (beam k looks along ``yaw + 2πk/n``):
 - :class:`BeamModel`: the expected range of each beam comes from a :class:`RangeTable` cast
   once with MuJoCo's own ray casting (``mujoco.batch.Batch.ray``) on the compiled maze, and the
   reading is scored by the beam mixture of :class:`sim.range_noise.BeamNoise` — the model that
-  Maze-v0's noisy readings are drawn from.
+  Maze-v0's noisy readings are drawn from — looked up on the table's ranges quantised to 1 cm.
 
 A pose inside a wall scores −inf. Example::
 
@@ -156,11 +156,22 @@ class RangeTable:
         self.table[iy, ix] = dist.reshape(len(iy), self.n_angles)
         self.cast = len(pnt)
 
-    def expected(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        # the same table quantised to QUANTUM metres, for the beam model's look-up of log p(z | z*)
+        self.levels = np.rint(self.table / self.QUANTUM).astype(np.uint16).ravel()
+        self.n_levels = int(self.levels.max()) + 1
+
+    #: the step (m) of :attr:`levels`, the expected ranges quantised for the beam model's look-up
+    QUANTUM = 0.01
+
+    def flat_index(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        """The flat index into the table of the nearest point and angle."""
         ix = np.clip((np.asarray(x) / self.resolution).astype(np.int64), 0, self.nx - 1)
         iy = np.clip((np.asarray(y) / self.resolution).astype(np.int64), 0, self.ny - 1)
         k = np.rint(np.asarray(theta) * (self.n_angles / (2.0 * math.pi))).astype(np.int64) % self.n_angles
-        return self.table[iy, ix, k].astype(np.float64)
+        return (iy * self.nx + ix) * self.n_angles + k
+
+    def expected(self, x: np.ndarray, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
+        return self.table.ravel().take(self.flat_index(x, y, theta)).astype(np.float64)
 
 
 class BeamModel:
@@ -173,7 +184,12 @@ class BeamModel:
         self.angles = beam_angles(n_beams)
 
     def logpdf(self, particles: np.ndarray, z) -> np.ndarray:
-        theta = particles[:, 2:3] + self.angles
-        expected = self.table.expected(particles[:, 0:1], particles[:, 1:2], theta)
-        ll = self.noise.logpdf(np.asarray(z, dtype=np.float64)[None, :], expected).sum(axis=1)
+        # log p(z_k | z*) is evaluated once per update on the table's quantised levels of z* (1 cm
+        # apart), and each particle-beam looks its level up: a gather instead of the mixture's
+        # exp and log per particle-beam
+        t = self.table
+        z = np.asarray(z, dtype=np.float64)
+        lut = self.noise.logpdf(z[:, None], np.arange(t.n_levels)[None, :] * t.QUANTUM)  # (beams, levels)
+        level = t.levels.take(t.flat_index(particles[:, 0:1], particles[:, 1:2], particles[:, 2:3] + self.angles))
+        ll = lut.ravel().take(level + np.arange(len(z)) * t.n_levels).sum(axis=1)
         return np.where(self.walls.free(particles[:, 0], particles[:, 1]), ll, -math.inf)

@@ -72,3 +72,20 @@ def test_poses_inside_walls_score_minus_inf(world):
         assert ll[0] == -math.inf and np.isfinite(ll[1])
     with pytest.raises(ValueError, match="needs some noise"):
         BeamModel(table, walls, BeamNoise(z_max=walls.range_max))
+
+
+def test_the_beam_models_look_up_matches_the_mixture_at_the_tables_ranges(world):
+    """Quantising z* to 1 cm moves log p by at most |d log p / dz*| x 5 mm."""
+    env, walls, table = world
+    noise = BeamNoise(sigma_hit=0.15, p_short=0.05, p_max=0.02, p_rand=0.05, z_max=walls.range_max)
+    beam = BeamModel(table, walls, noise)
+    rng = np.random.default_rng(4)
+    poses = walls.sample_free(500, rng)
+    z = np.r_[rng.uniform(0.1, 3.0, 7), walls.range_max]  # one reading at z_max: the point mass
+    angles = poses[:, 2:3] + np.arange(8) * np.pi / 4
+    exact = noise.logpdf(z[None, :], table.expected(poses[:, 0:1], poses[:, 1:2], angles)).sum(axis=1)
+    got = beam.logpdf(poses, z)
+    zt = table.expected(poses[:, 0:1], poses[:, 1:2], angles)
+    slope = np.abs(z[None, :7] - zt[:, :7]) / 0.15 ** 2 + 1.0  # the Gaussian's, plus the short term's λ
+    assert np.all(np.abs(got - exact) <= (slope * 0.005).sum(axis=1) + 1e-9)
+    assert np.corrcoef(got, exact)[0, 1] > 0.999
