@@ -1,8 +1,8 @@
 """HMM benchmark: forward and Viterbi at T = 10,000, K = 50, M = 20 on one core.
 
-Targets: ``forward`` ≤ 25 ms, ``viterbi`` ≤ 30 ms. Prints the best and median of the
-repeats, and ``forward_backward`` for reference. ``viterbi`` runs numba-compiled; its
-numpy fallback (the same result bit for bit) is timed too. Textbook per-step loops (a normalised
+Targets: ``forward`` ≤ 10 ms, ``forward_backward`` ≤ 25 ms, ``viterbi`` ≤ 30 ms. Prints the
+best and median of the repeats. The three run numba-compiled; their numpy fallbacks (the
+same to 1e-12, and bit for bit for Viterbi) are timed too. Textbook per-step loops (a normalised
 forward; a Viterbi with ``max`` and ``argmax`` over ``delta[:, None] + log A``) are timed
 beside ours as baselines measured in the same run: this machine is shared and noisy.
 
@@ -79,14 +79,23 @@ def main(argv=None) -> int:
     assert np.allclose(a1, a2) and abs(l1 - l2) < 1e-6 * abs(l1)
     assert np.array_equal(viterbi(pi, A, B, obs)[0], plain_viterbi(pi, A, B, obs)[0])
     logs = (np.log(pi), np.log(A), np.log(B.T[obs]))
-    viterbi(pi, A, B, obs)  # compile (or load numba's cache) before timing
+    Bo = hmm._emissions(B, np.asarray(obs))
+    for fn in (viterbi, forward, forward_backward):  # compile (or load numba's cache) before timing
+        fn(pi, A, B, obs)
+
+    def numpy_forward_backward():
+        u, _ = hmm._forward_rows_numpy(pi, A, Bo)
+        g = u / u.sum(axis=1, keepdims=True) * hmm._backward_rows_numpy(A, Bo)
+        return g / g.sum(axis=1, keepdims=True)
     print(f"T={T:,}, K={K}, M={M}, one core; best / median of {args.repeats} (ms)")
-    for name, fn, target in (("forward", lambda: forward(pi, A, B, obs), 25),
+    for name, fn, target in (("forward", lambda: forward(pi, A, B, obs), 10),
+                             ("forward, numpy fallback (no numba)", lambda: hmm._forward_rows_numpy(pi, A, Bo), None),
                              ("plain per-step forward (baseline)", lambda: plain_forward(pi, A, B, obs), None),
+                             ("forward_backward", lambda: forward_backward(pi, A, B, obs), 25),
+                             ("forward_backward, numpy fallback", numpy_forward_backward, None),
                              ("viterbi", lambda: viterbi(pi, A, B, obs), 30),
                              ("viterbi, numpy fallback (no numba)", lambda: hmm._viterbi_numpy(*logs), None),
-                             ("plain per-step viterbi (baseline)", lambda: plain_viterbi(pi, A, B, obs), None),
-                             ("forward_backward", lambda: forward_backward(pi, A, B, obs), None)):
+                             ("plain per-step viterbi (baseline)", lambda: plain_viterbi(pi, A, B, obs), None)):
         best, med = timed(fn, args.repeats)
         goal = f"   (target <= {target} ms)" if target else ""
         print(f"  {name:36s} {best:7.1f} / {med:7.1f}{goal}")

@@ -17,11 +17,11 @@ agree, symbols in range) with a ``ValueError`` that names it.
     fit = baum_welch(sequences, K, M, n_iter=100, tol=1e-6, seed=0)
     states, obs = sample(pi, A, B, T, rng)
 
-The recursions are vectorised over states; the forward and backward loops over time
-carry two numpy calls a step, rescaling every few steps (and every step when values would
-underflow), and the posteriors and expected counts are formed afterwards in whole-array
-operations. Viterbi's max-plus recursion, which numpy cannot hand to BLAS, is compiled
-with numba (a numpy implementation, identical bit for bit, is the fallback).
+The numpy recursions are vectorised over states, two calls a step, rescaling every few
+steps (and every step when values would underflow); the posteriors and expected counts are formed afterwards in whole-array
+operations. The forward, backward and Viterbi recursions are compiled with numba, which
+at K = 50 beats numpy's two calls a step; the numpy implementations are the fallback
+(the same to 1e-12 for forward and backward, bit for bit for Viterbi).
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def _impossible(t: int) -> ValueError:
                       if t else "obs is impossible under the model (P(obs) = 0): obs[0] has probability 0")
 
 
-def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
+def _forward_rows_numpy(pi, A, Bo) -> tuple[np.ndarray, float]:
     """Unnormalised-per-row forward messages and log P(obs); ``ValueError`` if obs is impossible."""
     T, K = Bo.shape
     u = np.empty((T, K))
@@ -124,6 +124,106 @@ def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
     return u, loglik
 
 
+try:  # numba compiles the recursions: at K = 50 numpy's two calls a step dominate
+    import numba
+except ImportError:  # pragma: no cover - numba is a dependency; numpy is the fallback
+    numba = None
+
+if numba is not None:
+    @numba.njit(cache=True, nogil=True)
+    def _forward_kernel(pi, A, Bo, varying):  # pragma: no cover - compiled
+        """Rows normalised every step; returns (u, loglik, the first impossible step or -1)."""
+        T, K = Bo.shape
+        u = np.empty((T, K))
+        s = 0.0
+        for j in range(K):
+            u[0, j] = pi[j] * Bo[0, j]
+            s += u[0, j]
+        if s <= 0.0:
+            return u, 0.0, 0
+        for j in range(K):
+            u[0, j] /= s
+        loglik = np.log(s)
+        acc = np.empty(K)
+        for t in range(1, T):
+            a = A[t - 1] if varying else A[0]
+            acc[:] = 0.0
+            for i in range(K):  # i outside, j inside: a multiply-add over a row, vectorised
+                ui, row = u[t - 1, i], a[i]
+                for j in range(K):
+                    acc[j] += ui * row[j]
+            s = 0.0
+            for j in range(K):
+                acc[j] *= Bo[t, j]
+                s += acc[j]
+            if s <= 0.0:
+                return u, loglik, t
+            for j in range(K):
+                u[t, j] = acc[j] / s
+            loglik += np.log(s)
+        return u, loglik, -1
+
+    @numba.njit(cache=True, nogil=True)
+    def _backward_kernel(AT, Bo, varying):  # pragma: no cover - compiled
+        """``AT[t][j, i]`` = A[t][i, j]. Rows scaled to a maximum of 1 every step; returns (beta,
+        the failing step or -1)."""
+        T, K = Bo.shape
+        beta = np.empty((T, K))
+        beta[T - 1] = 1.0
+        acc = np.empty(K)
+        for t in range(T - 2, -1, -1):
+            at = AT[t] if varying else AT[0]
+            acc[:] = 0.0
+            for j in range(K):  # beta_t = A (Bo_t+1 * beta_t+1) as a sum of A's columns: vectorised
+                w, col = Bo[t + 1, j] * beta[t + 1, j], at[j]
+                for i in range(K):
+                    acc[i] += col[i] * w
+            m = 0.0
+            for i in range(K):
+                if acc[i] > m:
+                    m = acc[i]
+            if m <= 0.0:
+                return beta, t
+            for i in range(K):
+                beta[t, i] = acc[i] / m
+        return beta, -1
+
+
+def _forward_rows_compiled(pi, A, Bo) -> tuple[np.ndarray, float]:
+    u, loglik, bad = _forward_kernel(pi, np.ascontiguousarray(A if A.ndim == 3 else A[None]),
+                                     np.ascontiguousarray(Bo), A.ndim == 3)
+    if bad >= 0:
+        raise _impossible(bad)
+    return u, float(loglik)
+
+
+def _backward_rows_compiled(A, Bo) -> np.ndarray:
+    AT = np.ascontiguousarray(np.swapaxes(A if A.ndim == 3 else A[None], -1, -2))
+    beta, bad = _backward_kernel(AT, np.ascontiguousarray(Bo), A.ndim == 3)
+    if bad >= 0:
+        raise ValueError(f"obs is impossible under the model (P(obs) = 0): obs[{bad + 1}:] cannot follow any state "
+                         f"at step {bad}")
+    return beta
+
+
+def _forward_rows(pi, A, Bo) -> tuple[np.ndarray, float]:
+    """The filtered distributions ``alpha`` (rows normalised) and log P(obs), by either implementation."""
+    if numba is not None:
+        return _forward_rows_compiled(pi, A, Bo)  # normalised every step already
+    u, loglik = _forward_rows_numpy(pi, A, Bo)
+    u /= u.sum(axis=1, keepdims=True)
+    return u, loglik
+
+
+def _backward_rows(A, Bo) -> np.ndarray:
+    """Backward messages, each row scaled to a maximum of 1 (both implementations)."""
+    if numba is not None:
+        return _backward_rows_compiled(A, Bo)  # its rows already have a maximum of 1
+    beta = _backward_rows_numpy(A, Bo)
+    beta /= beta.max(axis=1, keepdims=True)
+    return beta
+
+
 def forward(pi, A, B, obs) -> tuple[np.ndarray, float]:
     """Scaled forward pass: ``alpha[t]`` = P(state_t | obs_0..t) and ``loglik`` = log P(obs).
 
@@ -131,12 +231,10 @@ def forward(pi, A, B, obs) -> tuple[np.ndarray, float]:
     naming the first step that cannot happen.
     """
     pi, A, B, obs = check_hmm(pi, A, B, obs)
-    u, loglik = _forward_rows(pi, A, _emissions(B, obs))
-    u /= u.sum(axis=1, keepdims=True)  # in place: the rows become the filtered distributions
-    return u, loglik
+    return _forward_rows(pi, A, _emissions(B, obs))
 
 
-def _backward_rows(A, Bo) -> np.ndarray:
+def _backward_rows_numpy(A, Bo) -> np.ndarray:
     T, K = Bo.shape
     beta = np.empty((T, K))
     beta[T - 1] = 1.0
@@ -182,9 +280,7 @@ def forward_backward(pi, A, B, obs, *, pairwise: bool = False):
     """
     pi, A, B, obs = check_hmm(pi, A, B, obs)
     Bo = _emissions(B, obs)
-    u, loglik = _forward_rows(pi, A, Bo)
-    alpha = u
-    alpha /= u.sum(axis=1, keepdims=True)
+    alpha, loglik = _forward_rows(pi, A, Bo)
     beta = _backward_rows(A, Bo)
     gamma = alpha * beta
     gamma /= gamma.sum(axis=1, keepdims=True)
@@ -225,11 +321,6 @@ def _viterbi_numpy(logpi, logA, logBo) -> tuple[np.ndarray, float]:
         path[t - 1] = p
     return path, logprob
 
-
-try:  # numba compiles the max-plus recursion: at K = 50 numpy's per-step calls dominate
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; numpy is the fallback
-    numba = None
 
 if numba is not None:
     @numba.njit(cache=True, nogil=True)

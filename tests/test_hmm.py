@@ -77,6 +77,29 @@ def test_compiled_viterbi_equals_the_numpy_one_bit_for_bit(seed):
     assert np.array_equal(p1, p2) and l1 == l2
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_compiled_forward_and_backward_equal_the_numpy_ones(seed):
+    from estimation import hmm
+    rng = np.random.default_rng(seed)
+    K, M, T = int(rng.integers(2, 12)), int(rng.integers(2, 6)), int(rng.integers(2, 400))
+    varying = seed % 2 == 1
+    pi, A, B = random_hmm(K, M, seed, T if varying else None)
+    if seed >= 4:  # peaked emissions: rows that would underflow without rescaling
+        B = B ** 6 + 1e-30
+        B /= B.sum(axis=1, keepdims=True)
+    obs = rng.integers(M, size=T)
+    pi, A, B, obs = hmm.check_hmm(pi, A, B, obs)
+    Bo = hmm._emissions(B, obs)
+    u, l1 = hmm._forward_rows_numpy(pi, A, Bo)
+    alpha, l2 = hmm._forward_rows_compiled(pi, A, Bo)
+    assert np.abs(u / u.sum(axis=1, keepdims=True) - alpha).max() < 1e-12
+    assert abs(l1 - l2) <= 1e-12 * max(1.0, abs(l1))
+    b1 = hmm._backward_rows_numpy(A, Bo)
+    b2 = hmm._backward_rows_compiled(A, Bo)
+    assert np.abs(b1 / b1.max(axis=1, keepdims=True) - b2).max() < 1e-12
+    assert np.all(b2.max(axis=1) == 1.0)
+
+
 def test_pairwise_posteriors_against_brute_force():
     pi, A, B = random_hmm(3, 3, 5)
     obs = np.array([0, 2, 1, 1, 0])
