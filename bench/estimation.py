@@ -26,7 +26,7 @@ import _isolate  # noqa: E402, F401  (this file shares its name with the package
 import numpy as np  # noqa: E402
 
 from estimation import ParticleFilter  # noqa: E402
-from estimation.baselines import kalman  # noqa: E402
+from estimation.filters import kalman  # noqa: E402
 from estimation.cart import CartProblem  # noqa: E402
 
 perf = time.perf_counter_ns

@@ -9,8 +9,10 @@ Recommended import::
   with log-weights, ``predict(u)`` / ``update(z)``, in filterpy's style;
 - :mod:`estimation.resampling`: ``multinomial``, ``stratified``, ``systematic``, ``residual``,
   each ``A = scheme(W, rng)``;
-- :mod:`estimation.baselines`: filterpy's ``KalmanFilter``, ``ExtendedKalmanFilter`` and
-  ``UnscentedKalmanFilter`` set up for the cart;
+- :mod:`estimation.filters`: the one ``Filter`` protocol (``predict``, ``update`` with
+  ``update(None)`` for a missing reading, ``x``, ``P``, ``log_likelihood``, ``y``, ``S``) over
+  filterpy's ``KalmanFilter``, ``ExtendedKalmanFilter`` and ``UnscentedKalmanFilter`` and the
+  particle filter (bootstrap or auxiliary), set up for the cart;
 - :mod:`estimation.cart`: the cart's exact linear model and the scenarios (a)–(d);
 - :mod:`estimation.compare`: the comparison harness (RMSE, NEES, NIS, time, log-likelihood);
 - :mod:`estimation.hmm` and :mod:`estimation.mcmc`: forward/Viterbi/Baum-Welch, and

@@ -123,16 +123,29 @@ class CartRun:
     filter_seed: np.random.SeedSequence
 
 
+@dataclass(frozen=True, eq=False)
 class CartProblem:
-    """The model, sensor and the filters' assumed dynamics for a scenario."""
+    """The model, sensor and the filters' assumed dynamics for a scenario. Frozen: a variant (a
+    tuned filter's assumed damping, another sensor) is ``dataclasses.replace(problem, assumed=…,
+    Q=…, sensor=…)``; what is not given is derived from the scenario."""
 
-    def __init__(self, scenario: str | Scenario, model_file: str | None = None):
-        self.scenario = sc = get_scenario(scenario)
-        self.model = load_model(model_file or model_path("cart.xml"))
-        self.sensor = make_sensor(sc.sensor, self.model, **sc.sensor_kwargs)
-        self.true_model = linear_cart(self.model, sc.frame_skip)
-        self.assumed = linear_cart(self.model, sc.frame_skip, damping=self.true_model.damping * sc.damping_factor)
-        self.Q = self.assumed.Q(sc.disturbance_std)
+    scenario: Scenario | str
+    model_file: str | None = None
+    sensor: object = None
+    assumed: LinearCart | None = None
+    Q: np.ndarray | None = None
+
+    def __post_init__(self):
+        sc = get_scenario(self.scenario)
+        model = load_model(self.model_file or model_path("cart.xml"))
+        true_model = linear_cart(model, sc.frame_skip)
+        assumed = self.assumed if self.assumed is not None else \
+            linear_cart(model, sc.frame_skip, damping=true_model.damping * sc.damping_factor)
+        for name, value in (("scenario", sc), ("model", model), ("true_model", true_model), ("assumed", assumed),
+                            ("sensor", self.sensor if self.sensor is not None else
+                             make_sensor(sc.sensor, model, **sc.sensor_kwargs)),
+                            ("Q", self.Q if self.Q is not None else assumed.Q(sc.disturbance_std))):
+            object.__setattr__(self, name, value)  # a frozen dataclass sets its derived fields once, here
 
     def simulate(self, seeds: list[int]) -> list[CartRun]:
         """Truth for every seed in one ``mujoco.rollout`` batch, then each seed's readings."""

@@ -32,58 +32,20 @@ import numpy as np
 from scipy.stats import chi2
 from tqdm import tqdm
 
-from .baselines import BASELINES, innovation_stats
+from .filters import BASELINES, Filter, innovation_stats, particle
 from .cart import CartProblem, CartRun, Scenario, get_scenario
-from .particle_filter import ParticleFilter
 
-FILTERS = ("kf", "ekf", "ukf", "pf")
-
-
-class ParticleBaseline:
-    """The particle filter on the cart, behind the same ``step(u, z)`` as the filterpy baselines."""
-
-    def __init__(self, problem: CartProblem, run: CartRun, n: int, *, resample: str = "systematic",
-                 ess_threshold: float = 0.5, roughening: float = 0.0, rng: np.random.Generator | None = None):
-        lin, sensor = problem.assumed, problem.sensor
-        F_T, G, sw = lin.F.T.copy(), lin.G.copy(), problem.scenario.disturbance_std
-        rng = rng if rng is not None else np.random.default_rng(run.filter_seed)
-        init = rng.multivariate_normal(run.x0_mean, run.P0, size=n)
-
-        def transition(p, u, rng):
-            force = u + sw * rng.standard_normal(p.shape[0])
-            out = p @ F_T
-            out += force[:, None] * G
-            return out
-
-        self.sensor = sensor
-        self.name = "PF"
-        self.pf = ParticleFilter(init, transition, lambda p, z: sensor.logpdf(z, p), resample=resample,
-                                 ess_threshold=ess_threshold, roughening=roughening, seed=rng)
-
-    @property
-    def x(self) -> np.ndarray:
-        return self.pf.x
-
-    @property
-    def P(self) -> np.ndarray:
-        return self.pf.P
-
-    def step(self, u: float, z: np.ndarray) -> tuple[float, float]:
-        pf = self.pf
-        pf.predict(u)
-        # NIS from the predictive distribution of z (weights before the update)
-        zhat = self.sensor.h(pf.particles)[:, 0]
-        mean = pf.weights @ zhat
-        S = pf.weights @ (zhat - mean) ** 2 + self.sensor.R[0, 0]
-        pf.update(z)
-        _, nis = innovation_stats(np.array([z[0] - mean]), np.array([[S]]))
-        return pf.log_likelihood, nis
+FILTERS = ("kf", "ekf", "ukf", "pf", "apf")
+PARTICLE_FILTERS = ("pf", "apf")
 
 
-def make_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000, **pf_kwargs):
-    """A filter by name (``kf``, ``ekf``, ``ukf``, ``pf``) set up for ``run``'s prior."""
-    if name == "pf":
-        return ParticleBaseline(problem, run, n_particles, **pf_kwargs)
+def make_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000, **pf_kwargs) -> Filter:
+    """A :class:`~estimation.filters.Filter` by name (``kf``, ``ekf``, ``ukf``, ``pf``, ``apf``) set
+    up for ``run``'s prior; the particle filters are seeded from the run's own filter seed."""
+    if name in ("pf", "apf"):
+        return particle(problem.assumed, problem.sensor, problem.scenario.disturbance_std, run.x0_mean, run.P0,
+                        n_particles, seed=pf_kwargs.pop("seed", run.filter_seed), auxiliary=name == "apf",
+                        **pf_kwargs)
     if name not in BASELINES:
         raise ValueError(f"filter must be one of {list(FILTERS)}, got {name!r}")
     return BASELINES[name](problem.assumed, problem.sensor, problem.Q, run.x0_mean, run.P0)
@@ -114,25 +76,34 @@ class FilterTrace:
 
 
 def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000,
-               keep_clouds: int = 0, **pf_kwargs) -> FilterTrace:
-    """Filter one run; ``keep_clouds=k`` keeps the particle cloud every k steps (for recordings)."""
+               keep_clouds: int = 0, on_step=None, **pf_kwargs) -> FilterTrace:
+    """Filter one run through the :class:`~estimation.filters.Filter` protocol alone. A reading
+    that is NaN (missing) is passed as ``update(None)``. ``on_step(k, f)`` is called after each
+    step; ``keep_clouds=k`` keeps a particle filter's cloud every k steps (for recordings)."""
     f = make_filter(name, problem, run, n_particles, **pf_kwargs)
     T = len(run.truth)
     xs, Ps = np.zeros((T, 2)), np.zeros((T, 2, 2))
-    nis, ll = np.zeros(T), np.zeros(T)
+    nis, ll = np.full(T, np.nan), np.zeros(T)
     clouds = []
     spent = 0.0
     for k in range(T):
+        z = run.measurements[k]
         t0 = time.perf_counter()
-        ll[k], nis[k] = f.step(run.controls[k], run.measurements[k])
+        f.predict(run.controls[k])
+        f.update(None if np.isnan(z).any() else z)
         spent += time.perf_counter() - t0
+        ll[k] = f.log_likelihood
+        if f.y is not None:
+            nis[k] = innovation_stats(f.y, f.S)[1]
         xs[k], Ps[k] = f.x, f.P
-        if keep_clouds and name == "pf" and k % keep_clouds == 0:
-            clouds.append((k, f.pf.particles.copy(), f.pf.weights.copy()))
+        if keep_clouds and name in PARTICLE_FILTERS and k % keep_clouds == 0:
+            clouds.append((k, f.particles.copy(), f.weights.copy()))
+        if on_step is not None:
+            on_step(k, f)
     e = xs - run.truth
     nees = np.einsum("ti,tij,tj->t", e, np.linalg.inv(Ps), e)
-    return FilterTrace(problem.scenario.name, f.name, n_particles if name == "pf" else None, run.seed, xs, Ps,
-                       nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
+    return FilterTrace(problem.scenario.name, f.name, n_particles if name in PARTICLE_FILTERS else None, run.seed,
+                       xs, Ps, nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
                        float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds)
 
 
@@ -152,7 +123,7 @@ def summarise(traces: list[FilterTrace]) -> dict:
     """One table row from the traces of one (scenario, filter, N) over seeds."""
     M = len(traces)
     nees = np.stack([t.nees for t in traces]).mean(axis=0)  # run-average at each step
-    nis = np.stack([t.nis for t in traces]).mean(axis=0)
+    nis = np.nanmean(np.stack([t.nis for t in traces]), axis=0)  # NaN: a step with no reading
     nees_band, nis_band = chi2_band(2, M), chi2_band(1, M)
     pos, pos_ci = _mean_ci([t.pos_rmse for t in traces])
     vel, vel_ci = _mean_ci([t.vel_rmse for t in traces])
@@ -211,7 +182,7 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
         problems[sc.name] = CartProblem(sc)
         for f in filters:
             if applicable(f, sc):
-                for n in (particles if f == "pf" else [None]):
+                for n in (particles if f in PARTICLE_FILTERS else [None]):
                     jobs.append((sc.name, f, n))
     runs = {name: prob.simulate(seeds) for name, prob in problems.items()}
     rows, traces = [], []

@@ -1,4 +1,4 @@
-"""A vectorised bootstrap (SIR) particle filter, in filterpy's style.
+"""A vectorised bootstrap (SIR) particle filter, in filterpy's style, with an auxiliary option.
 
 Overview
 --------
@@ -15,6 +15,12 @@ measurement that every particle finds wildly unlikely does not make NaN: the
 weights still normalise, and if it is *impossible* under every particle
 (log-likelihood −inf everywhere) the update is skipped, ``log_likelihood`` is
 −inf and the filter goes on.
+
+``update(None)`` skips a missing reading, as filterpy does. With ``lookahead(particles, u, z)``
+(a log-guess of how well each particle will explain the next reading), ``update`` runs
+Pitt & Shephard's auxiliary particle filter instead: it resamples the previous cloud by
+W_i exp(lookahead_i), moves the survivors again and corrects the weights by
+p(z | x') / exp(lookahead), keeping the evidence estimate unbiased.
 
 After ``update``: ``x`` (weighted mean), ``P`` (weighted covariance), ``ess``,
 ``log_likelihood`` and ``total_log_likelihood`` (the particle estimate of the
@@ -48,7 +54,7 @@ class ParticleFilter:
 
     def __init__(self, particles: np.ndarray, transition_fn: Callable, loglik_fn: Callable, *,
                  resample: str = "systematic", ess_threshold: float = 0.5, roughening: float = 0.0,
-                 seed: int | np.random.Generator | None = None):
+                 seed: int | np.random.Generator | None = None, lookahead: Callable | None = None):
         particles = np.array(particles, dtype=np.float64)
         if particles.ndim == 1:
             particles = particles[:, None]
@@ -64,7 +70,8 @@ class ParticleFilter:
             raise ValueError("transition_fn and loglik_fn must be callables")
         self.resample_fn = get_scheme(resample)
         self.resample_name = resample
-        self.transition_fn, self.loglik_fn = transition_fn, loglik_fn
+        self.transition_fn, self.loglik_fn, self.lookahead = transition_fn, loglik_fn, lookahead
+        self._prev, self._u = None, None  # the cloud before the last predict, for the auxiliary filter
         self.ess_threshold, self.roughening = float(ess_threshold), float(roughening)
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.N, self.dim = particles.shape
@@ -87,22 +94,41 @@ class ParticleFilter:
     # -- filterpy-style API ------------------------------------------------------------------
     def predict(self, u=None) -> None:
         """Move every particle one step: ``particles = transition_fn(particles, u, rng)``."""
-        new = self.transition_fn(self.particles, u, self.rng)
+        if self.lookahead is not None:
+            self._prev, self._u = self.particles.copy(), u
+        self.particles = self._move(self.particles, u)
+
+    def _move(self, particles: np.ndarray, u) -> np.ndarray:
+        new = self.transition_fn(particles, u, self.rng)
         if not isinstance(new, np.ndarray) or new.shape != (self.N, self.dim):
             got = getattr(new, "shape", type(new).__name__)
             raise ValueError(f"transition_fn must return an array of shape ({self.N}, {self.dim}), got {got}")
-        self.particles = new
+        return new
 
-    def update(self, z) -> None:
-        """Weight by ``loglik_fn(particles, z)``, estimate, and resample if the ESS is low."""
-        z = np.asarray(z, dtype=np.float64)
-        if not np.all(np.isfinite(z)):
-            raise ValueError(f"measurement z must be finite, got {z!r}")
+    def _loglik(self, z) -> np.ndarray:
         ll = self.loglik_fn(self.particles, z)
         if not isinstance(ll, np.ndarray) or ll.shape != (self.N,):
             got = getattr(ll, "shape", type(ll).__name__)
             raise ValueError(f"loglik_fn must return an array of shape ({self.N},), got {got}")
+        return ll
+
+    def update(self, z) -> None:
+        """Weight by ``loglik_fn(particles, z)``, estimate, and resample if the ESS is low.
+        ``update(None)``: no reading this step, as in filterpy — the predicted cloud stands, its
+        weights unchanged, and ``log_likelihood`` is 0."""
+        if z is None:
+            self.log_likelihood, self.resampled, self._prev = 0.0, False, None
+            self._estimate()
+            return
+        z = np.asarray(z, dtype=np.float64)
+        if not np.all(np.isfinite(z)):
+            raise ValueError(f"measurement z must be finite, got {z!r}")
+        if self.lookahead is not None and self._prev is not None:
+            return self._auxiliary_update(z)
         self.steps += 1
+        self._weight(self._loglik(z))
+
+    def _weight(self, ll: np.ndarray) -> None:
         lw = np.add(self.logw, ll, out=self._lw)
         top = lw.max()
         if math.isnan(top) or top == math.inf:  # a bug in the model, not an unlikely reading: say where
@@ -125,6 +151,46 @@ class ParticleFilter:
         self.total_log_likelihood += self.log_likelihood
         lw -= log_z
         self._lw, self.logw = self.logw, lw
+        self.ess = float(1.0 / np.dot(w, w))
+        self._estimate()
+        self.resampled = self.ess < self.ess_threshold * self.N
+        if self.resampled:
+            self.resample()
+
+    def _auxiliary_update(self, z: np.ndarray) -> None:
+        """Pitt & Shephard (1999): resample the previous cloud by W_i g_i, with g_i = exp(lookahead(
+        x_i, u, z)) a guess of each particle's fit to z, move the survivors again, and correct by
+        p(z | x') / g. The evidence p̂(z) = Σ W_i g_i · (1/N) Σ p(z | x'_j) / g_{a_j} stays unbiased."""
+        prev, u = self._prev, self._u
+        self._prev = None
+        g = np.asarray(self.lookahead(prev, u, z), dtype=np.float64)
+        if g.shape != (self.N,) or np.isnan(g).any() or (g == math.inf).any():
+            raise ValueError(f"lookahead must return a finite or -inf array of shape ({self.N},)")
+        self.steps += 1
+        first = self.logw + g
+        top1 = first.max()
+        if top1 == -math.inf:  # no particle can explain z, even roughly: weigh predict()'s cloud instead
+            return self._weight(self._loglik(z))
+        lam = np.exp(first - top1)
+        s1 = lam.sum()
+        ancestors = self.resample_fn(lam / s1, self.rng)
+        self.particles = self._move(prev[ancestors], u)
+        ll = self._loglik(z) - g[ancestors]
+        top2 = ll.max()
+        if math.isnan(top2) or top2 == math.inf:
+            raise ValueError(f"loglik_fn returned NaN or +inf at update {self.steps}")
+        if top2 == -math.inf:
+            self.log_likelihood = self.total_log_likelihood = -math.inf
+            self.resampled = False
+            self.logw.fill(-math.log(self.N))
+            self.weights.fill(1.0 / self.N)
+            return
+        w = np.exp(ll - top2, out=self.weights)
+        s2 = w.sum()
+        w *= 1.0 / s2
+        self.log_likelihood = float(top1 + math.log(s1) + top2 + math.log(s2 / self.N))
+        self.total_log_likelihood += self.log_likelihood
+        self.logw = ll - (top2 + math.log(s2))
         self.ess = float(1.0 / np.dot(w, w))
         self._estimate()
         self.resampled = self.ess < self.ess_threshold * self.N

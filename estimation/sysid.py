@@ -21,12 +21,13 @@ mistuned one on fresh runs and reports both RMSEs.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
 
-from .baselines import innovation_stats
+from .filters import innovation_stats
 from .cart import CartProblem, CartRun, linear_cart
 from .mcmc import MCMCResult, effective_sample_size, metropolis_hastings
 
@@ -110,10 +111,9 @@ def tuned_vs_mistuned(problem: CartProblem, posterior: Posterior, seeds: list[in
     runs = problem.simulate(seeds)
     out = {}
     for label, b, s in (("posterior", b_hat, s_hat), ("mistuned", b_bad, s_bad)):
-        tuned = CartProblem(problem.scenario)
-        tuned.assumed = linear_cart(tuned.model, tuned.scenario.frame_skip, damping=b)
-        tuned.Q = tuned.assumed.Q(tuned.scenario.disturbance_std)
-        tuned.sensor = type(problem.sensor)(s)
+        lin = linear_cart(problem.model, problem.scenario.frame_skip, damping=b)
+        tuned = dataclasses.replace(problem, assumed=lin, Q=lin.Q(problem.scenario.disturbance_std),
+                                    sensor=type(problem.sensor)(s))
         rmse = [run_filter("kf", tuned, r).pos_rmse for r in runs]
         out[label] = {"damping": b, "sigma": s, "pos_rmse": float(np.mean(rmse))}
     return out

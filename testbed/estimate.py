@@ -28,7 +28,7 @@ class EstimateConfig:
     scenarios: list = option(["gaussian", "outliers", "range", "mismatch"], "cart scenarios, comma-separated",
                              item=str, choices=tuple(SCENARIOS))
     filters: list = option(list(FILTERS), "filters, comma-separated", item=str, choices=FILTERS)
-    particles: list = option([1000], "particle counts for pf, comma-separated", item=int, low=10)
+    particles: list = option([1000], "particle counts for pf and apf, comma-separated", item=int, low=10)
     seeds: int = option(10, "seeded runs per scenario", low=1)
     steps: int = option(None, "steps per run (each scenario's own when none: 200)", kind=int, optional=True, low=2)
     resample: str = option("systematic", "particle filter resampling scheme", choices=tuple(SCHEMES))

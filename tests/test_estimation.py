@@ -175,7 +175,7 @@ def test_scenario_a_pf_approaches_kf_as_one_over_sqrt_n(gaussian_case):
     kf = run_filter("kf", problem, run)
     gaps = []
     for n in (500, 5000, 50000):
-        gaps.append(np.mean([np.abs(run_filter("pf", problem, run, n, rng=np.random.default_rng(100 + s)).x[:, 0]
+        gaps.append(np.mean([np.abs(run_filter("pf", problem, run, n, seed=np.random.default_rng(100 + s)).x[:, 0]
                                     - kf.x[:, 0]).mean() for s in range(3)]))
     slope = np.polyfit(np.log([500, 5000, 50000]), np.log(gaps), 1)[0]
     assert -0.7 < slope < -0.3, (gaps, slope)
@@ -186,7 +186,7 @@ def test_scenario_a_pf_log_likelihood_agrees_with_kf(gaussian_case):
     problem, runs = gaussian_case
     run = runs[0]
     exact = run_filter("kf", problem, run).loglik.sum()
-    est = np.array([run_filter("pf", problem, run, 2000, rng=np.random.default_rng(200 + s)).loglik.sum()
+    est = np.array([run_filter("pf", problem, run, 2000, seed=np.random.default_rng(200 + s)).loglik.sum()
                     for s in range(8)])
     se = est.std(ddof=1) / math.sqrt(len(est))
     assert abs(est.mean() - exact) < 4 * se + 0.05, (est.mean(), exact, se)

@@ -1,0 +1,189 @@
+"""One filter interface: filterpy's Kalman filters and the particle filter behind the same protocol.
+
+Every filter of the comparison harness is a :class:`Filter`::
+
+    f.predict(u)          # the known input u (None: none)
+    f.update(z)           # a reading; update(None) skips a missing one, as filterpy does
+    f.x, f.P              # the estimate and its covariance
+    f.log_likelihood      # log p(z_k | z_1:k−1) of the last update (0.0 after a skipped one)
+    f.y, f.S              # the last innovation and its covariance
+
+The factories set each one up for the cart (:mod:`estimation.cart`):
+
+- :func:`kalman` — ``filterpy.kalman.KalmanFilter`` with the exact linear cart model;
+- :func:`extended` — ``ExtendedKalmanFilter``: the same prediction, the sensor linearised by its Jacobian;
+- :func:`unscented` — ``UnscentedKalmanFilter`` with Merwe's scaled sigma points;
+- :func:`particle` — :class:`~estimation.particle_filter.ParticleFilter`, whose ``y`` and ``S``
+  are the innovation against the predictive distribution of z (its weighted mean and
+  covariance over the predicted particles, plus R).
+
+The log-likelihood is computed here from ``(y, S)``: filterpy's ``log_likelihood`` property is
+computed lazily with scipy on every read, about 70 µs each. Example::
+
+    from estimation.filters import kalman
+    f = kalman(problem.assumed, problem.sensor, problem.Q, run.x0_mean, run.P0)
+    for u, z in zip(run.controls, run.measurements):
+        f.predict(u); f.update(z)
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter, KalmanFilter, MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from .cart import LinearCart
+from .particle_filter import ParticleFilter
+
+_LOG_2PI = math.log(2 * math.pi)
+
+
+@runtime_checkable
+class Filter(Protocol):
+    """The interface the comparison harness drives (see the module docstring)."""
+
+    name: str
+    x: np.ndarray
+    P: np.ndarray
+    log_likelihood: float
+    y: np.ndarray | None
+    S: np.ndarray | None
+
+    def predict(self, u=None) -> None: ...
+
+    def update(self, z) -> None: ...
+
+
+def innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
+    """``(log N(y; 0, S), yᵀ S⁻¹ y)`` for innovation ``y`` and covariance ``S``."""
+    y = np.ravel(y)
+    if y.size == 1:  # the cart's sensors: scalar arithmetic, no linear algebra
+        v, s = float(y[0]), float(np.ravel(S)[0])
+        nis = v * v / s
+        return -0.5 * (nis + math.log(s) + _LOG_2PI), nis
+    S = np.atleast_2d(S)
+    sol = np.linalg.solve(S, y)
+    nis = float(y @ sol)
+    _, logdet = np.linalg.slogdet(S)
+    return -0.5 * (nis + logdet + y.size * _LOG_2PI), nis
+
+
+class KalmanAdapter:
+    """A filterpy filter as a :class:`Filter`: ``predict``/``update`` are its own, given the
+    input and measurement functions; ``update(None)`` leaves the estimate as predicted."""
+
+    def __init__(self, name: str, kf, predict, update):
+        self.name, self.kf, self._predict, self._update = name, kf, predict, update
+        self.log_likelihood, self.y, self.S = 0.0, None, None
+
+    @property
+    def x(self) -> np.ndarray:
+        return np.ravel(self.kf.x)
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.kf.P
+
+    def predict(self, u=None) -> None:
+        self._predict(0.0 if u is None else u)
+
+    def update(self, z) -> None:
+        if z is None:
+            self.log_likelihood, self.y, self.S = 0.0, None, None
+            return
+        self._update(z)
+        self.y, self.S = np.ravel(self.kf.y).copy(), np.atleast_2d(self.kf.S).copy()
+        self.log_likelihood = innovation_stats(self.y, self.S)[0]
+
+
+def kalman(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> KalmanAdapter:
+    """Linear KF; the sensor must be linear (its ``H`` is taken at x0)."""
+    kf = KalmanFilter(dim_x=2, dim_z=sensor.dim_z, dim_u=1)
+    kf.F, kf.B, kf.Q = lin.F.copy(), lin.G.reshape(2, 1), Q.copy()
+    kf.H, kf.R = sensor.H(x0), sensor.R.copy()
+    kf.x, kf.P = np.array(x0, dtype=float), np.array(P0, dtype=float)
+    return KalmanAdapter("KF", kf, lambda u: kf.predict(u=np.array([u])), kf.update)
+
+
+def extended(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> KalmanAdapter:
+    """EKF: linear prediction, measurement linearised with ``sensor.H`` at the prior mean."""
+    kf = ExtendedKalmanFilter(dim_x=2, dim_z=sensor.dim_z, dim_u=1)
+    kf.F, kf.B, kf.Q, kf.R = lin.F.copy(), lin.G.reshape(2, 1), Q.copy(), sensor.R.copy()
+    kf.x, kf.P = np.array(x0, dtype=float), np.array(P0, dtype=float)
+    return KalmanAdapter("EKF", kf, lambda u: kf.predict(u=np.array([u])),
+                         lambda z: kf.update(z, HJacobian=sensor.H, Hx=sensor.h))
+
+
+def unscented(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray, *,
+              alpha: float = 0.5, beta: float = 2.0, kappa: float = 1.0) -> KalmanAdapter:
+    """UKF with Merwe's scaled sigma points (α, β, κ)."""
+    F, G = lin.F, lin.G
+    points = MerweScaledSigmaPoints(2, alpha=alpha, beta=beta, kappa=kappa)
+    kf = UnscentedKalmanFilter(dim_x=2, dim_z=sensor.dim_z, dt=lin.dt, points=points,
+                               fx=lambda x, dt, u=0.0: F @ x + G * u, hx=sensor.h)
+    kf.Q, kf.R = Q.copy(), sensor.R.copy()
+    kf.x, kf.P = np.array(x0, dtype=float), np.array(P0, dtype=float)
+    return KalmanAdapter("UKF", kf, lambda u: kf.predict(u=u), kf.update)
+
+
+class ParticleAdapter:
+    """:class:`ParticleFilter` as a :class:`Filter`, with the innovation against the predictive
+    distribution of z: y = z − E[h(x)], S = Cov[h(x)] + R over the predicted, weighted cloud."""
+
+    def __init__(self, pf: ParticleFilter, sensor, name: str = "PF"):
+        self.pf, self.sensor, self.name = pf, sensor, name
+        self.y = self.S = None
+
+    x = property(lambda self: self.pf.x)
+    P = property(lambda self: self.pf.P)
+    log_likelihood = property(lambda self: self.pf.log_likelihood)
+    particles = property(lambda self: self.pf.particles)
+    weights = property(lambda self: self.pf.weights)
+
+    def predict(self, u=None) -> None:
+        self.pf.predict(u)
+
+    def update(self, z) -> None:
+        if z is None:
+            self.pf.update(None)
+            self.y = self.S = None
+            return
+        w = self.pf.weights
+        zhat = self.sensor.h(self.pf.particles)  # (N, dim_z), weights before the update
+        mean = w @ zhat
+        d = zhat - mean
+        self.S = (d * w[:, None]).T @ d + self.sensor.R
+        self.y = np.ravel(z) - mean
+        self.pf.update(z)
+
+
+def particle(lin: LinearCart, sensor, disturbance_std: float, x0: np.ndarray, P0: np.ndarray, n: int, *,
+             seed: int | np.random.Generator | None = None, resample: str = "systematic", ess_threshold: float = 0.5,
+             roughening: float = 0.0, auxiliary: bool = False) -> ParticleAdapter:
+    """The bootstrap (or, with ``auxiliary``, Pitt–Shephard auxiliary) particle filter for the
+    cart: x' = F x + G (u + w), w ~ N(0, disturbance_std²), N particles from N(x0, P0)."""
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    F_T, G, sw = lin.F.T.copy(), lin.G.copy(), float(disturbance_std)
+    init = rng.multivariate_normal(x0, P0, size=n)
+
+    def transition(p, u, rng):
+        force = (0.0 if u is None else u) + sw * rng.standard_normal(p.shape[0])
+        out = p @ F_T
+        out += force[:, None] * G
+        return out
+
+    lookahead = None
+    if auxiliary:
+        def lookahead(p, u, z):  # the first-stage weight: p(z | the mean move of each particle)
+            mean = p @ F_T + (0.0 if u is None else u) * G
+            return sensor.logpdf(z, mean)
+
+    pf = ParticleFilter(init, transition, lambda p, z: sensor.logpdf(z, p), resample=resample,
+                        ess_threshold=ess_threshold, roughening=roughening, seed=rng, lookahead=lookahead)
+    return ParticleAdapter(pf, sensor, "APF" if auxiliary else "PF")
+
+
+#: the Kalman family by name; ``pf`` is :func:`particle`
+BASELINES = {"kf": kalman, "ekf": extended, "ukf": unscented}
