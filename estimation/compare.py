@@ -73,14 +73,43 @@ class FilterTrace:
     pos_rmse: float
     vel_rmse: float
     clouds: list = field(default_factory=list, repr=False)  # (step, particles, weights) when asked
+    smoothed: np.ndarray | None = None  # (T, 2) given the whole run: FFBS for particle filters, RTS for the KF
+    smoothed_rmse: float = math.nan
+
+
+#: The cart's process noise enters through the force alone (Q has rank 1), so the transition
+#: density between two particles is zero off a line and backward sampling would only retrace
+#: the genealogy. The smoothers' transition adds this much independent noise (1 mm, 1 mm/s);
+#: measured on scenario (a), FFBS then matches RTS to 1%.
+SMOOTHING_JITTER = np.diag([1e-3 ** 2, 1e-3 ** 2])
+
+
+def smooth(name: str, trace: FilterTrace, problem: CartProblem, run: CartRun, history=None, *,
+           seed=None) -> np.ndarray | None:
+    """The trace's states given the whole run: RTS for ``kf``, FFBS (the O(N) MCMC backward kernel,
+    as many trajectories as particles) for ``pf``/``apf``; None where no smoother applies."""
+    from .smoothing import ffbs_mcmc, gaussian_transition, rts
+    lin = problem.assumed
+    if name == "kf":
+        return rts(trace.x, trace.P, lin.F, problem.Q, lin.G, run.controls)[0]
+    if name in PARTICLE_FILTERS and history is not None:
+        log_f = gaussian_transition(lin.F, lin.G, problem.Q + SMOOTHING_JITTER, run.controls)
+        rng = seed if seed is not None else np.random.default_rng(np.random.SeedSequence(run.seed, spawn_key=(7,)))
+        return ffbs_mcmc(history, log_f, len(history.logw[-1]), rng).mean(axis=1)
+    return None
 
 
 def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000,
-               keep_clouds: int = 0, on_step=None, **pf_kwargs) -> FilterTrace:
+               keep_clouds: int = 0, on_step=None, smoothing: bool = False, **pf_kwargs) -> FilterTrace:
     """Filter one run through the :class:`~estimation.filters.Filter` protocol alone. A reading
     that is NaN (missing) is passed as ``update(None)``. ``on_step(k, f)`` is called after each
     step; ``keep_clouds=k`` keeps a particle filter's cloud every k steps (for recordings)."""
     f = make_filter(name, problem, run, n_particles, **pf_kwargs)
+    history = None
+    if smoothing and name in PARTICLE_FILTERS:
+        from .smoothing import History
+        history, user = History(), on_step
+        on_step = history if user is None else (lambda k, f_: (history(k, f_), user(k, f_)))
     T = len(run.truth)
     xs, Ps = np.zeros((T, 2)), np.zeros((T, 2, 2))
     nis, ll = np.full(T, np.nan), np.zeros(T)
@@ -102,9 +131,14 @@ def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int =
             on_step(k, f)
     e = xs - run.truth
     nees = np.einsum("ti,tij,tj->t", e, np.linalg.inv(Ps), e)
-    return FilterTrace(problem.scenario.name, f.name, n_particles if name in PARTICLE_FILTERS else None, run.seed,
-                       xs, Ps, nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
-                       float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds)
+    trace = FilterTrace(problem.scenario.name, f.name, n_particles if name in PARTICLE_FILTERS else None, run.seed,
+                        xs, Ps, nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
+                        float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds)
+    if smoothing:
+        trace.smoothed = smooth(name, trace, problem, run, history)
+        if trace.smoothed is not None:
+            trace.smoothed_rmse = float(np.sqrt(np.mean((trace.smoothed[:, 0] - run.truth[:, 0]) ** 2)))
+    return trace
 
 
 def chi2_band(dof_per_run: int, runs: int) -> tuple[float, float]:
@@ -135,7 +169,15 @@ def summarise(traces: list[FilterTrace]) -> dict:
             "nees_in_band": float(np.mean((nees >= nees_band[0]) & (nees <= nees_band[1]))),
             "nis": float(nis.mean()), "nis_lo": nis_band[0], "nis_hi": nis_band[1],
             "nis_in_band": float(np.mean((nis >= nis_band[0]) & (nis <= nis_band[1]))),
-            "us_per_step": 1e6 * sum(t.seconds for t in traces) / steps, "loglik": ll, "loglik_ci": ll_ci}
+            "us_per_step": 1e6 * sum(t.seconds for t in traces) / steps, "loglik": ll, "loglik_ci": ll_ci,
+            **_smoothed(traces)}
+
+
+def _smoothed(traces: list[FilterTrace]) -> dict:
+    if all(t.smoothed is None for t in traces) or not any(hasattr(t, "smoothed") for t in traces):
+        return {}
+    v, ci = _mean_ci([t.smoothed_rmse for t in traces])
+    return {"smoothed_rmse": v, "smoothed_rmse_ci": ci}
 
 
 @dataclass
@@ -163,8 +205,9 @@ class CompareResult:
 def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismatch"),
             filters: Iterable[str] = FILTERS, *, particles: Sequence[int] = (1000,),
             seeds: Iterable[int] = range(10), steps: int | None = None, keep_clouds: int = 0,
-            progress: bool = False, **pf_kwargs) -> CompareResult:
-    """Run every applicable (scenario, filter, N) on every seed; rows aggregate over seeds."""
+            progress: bool = False, smoothing: bool = False, **pf_kwargs) -> CompareResult:
+    """Run every applicable (scenario, filter, N) on every seed; rows aggregate over seeds. With
+    ``smoothing``, rows where a smoother applies get ``smoothed_rmse`` (see :func:`smooth`)."""
     seeds = list(seeds)
     filters = list(filters)
     for f in filters:
@@ -190,7 +233,8 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
         for sc_name, f, n in jobs:
             group = []
             for run in runs[sc_name]:
-                group.append(run_filter(f, problems[sc_name], run, n or 0, keep_clouds=keep_clouds, **pf_kwargs))
+                group.append(run_filter(f, problems[sc_name], run, n or 0, keep_clouds=keep_clouds,
+                                        smoothing=smoothing, **pf_kwargs))
                 bar.update(1)
             rows.append(summarise(group))
             traces += group
@@ -198,13 +242,17 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
 
 
 def markdown_table(rows: list[dict]) -> str:
+    smoothed = any("smoothed_rmse" in r for r in rows)
     head = ("| scenario | filter | N | pos RMSE (95% CI) | vel RMSE (95% CI) | NEES [band] in-band | "
-            "NIS [band] in-band | µs/step | log-lik |")
-    out = [head, "|---|---|---:|---:|---:|---:|---:|---:|---:|"]
+            "NIS [band] in-band | µs/step | log-lik |" + (" smoothed pos RMSE |" if smoothed else ""))
+    out = [head, "|---|---|---:|---:|---:|---:|---:|---:|---:|" + ("---:|" if smoothed else "")]
     for r in rows:
-        out.append(
-            f"| {r['scenario']} | {r['filter']} | {r['particles'] or ''} | {r['pos_rmse']:.4f} ± {r['pos_rmse_ci']:.4f} "
-            f"| {r['vel_rmse']:.4f} ± {r['vel_rmse_ci']:.4f} | {r['nees']:.2f} [{r['nees_lo']:.2f}, {r['nees_hi']:.2f}] "
-            f"{100 * r['nees_in_band']:.0f}% | {r['nis']:.2f} [{r['nis_lo']:.2f}, {r['nis_hi']:.2f}] "
-            f"{100 * r['nis_in_band']:.0f}% | {r['us_per_step']:.0f} | {r['loglik']:.1f} |")
+        line = (f"| {r['scenario']} | {r['filter']} | {r['particles'] or ''} | {r['pos_rmse']:.4f} ± {r['pos_rmse_ci']:.4f} "
+                f"| {r['vel_rmse']:.4f} ± {r['vel_rmse_ci']:.4f} | {r['nees']:.2f} [{r['nees_lo']:.2f}, {r['nees_hi']:.2f}] "
+                f"{100 * r['nees_in_band']:.0f}% | {r['nis']:.2f} [{r['nis_lo']:.2f}, {r['nis_hi']:.2f}] "
+                f"{100 * r['nis_in_band']:.0f}% | {r['us_per_step']:.0f} | {r['loglik']:.1f} |")
+        if smoothed:
+            line += (f" {r['smoothed_rmse']:.4f} ± {r['smoothed_rmse_ci']:.4f} |" if "smoothed_rmse" in r
+                     else " — |")
+        out.append(line)
     return "\n".join(out)

@@ -71,6 +71,9 @@ class ParticleFilter:
         self.resample_fn = get_scheme(resample)
         self.resample_name = resample
         self.transition_fn, self.loglik_fn, self.lookahead = transition_fn, loglik_fn, lookahead
+        #: after each update, the parent of each particle in the cloud as the previous update left it
+        #: (what a backward smoother needs to start its kernel from the genealogy)
+        self.ancestors = np.arange(particles.shape[0])
         self._prev, self._u = None, None  # the cloud before the last predict, for the auxiliary filter
         self.ess_threshold, self.roughening = float(ess_threshold), float(roughening)
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -118,6 +121,7 @@ class ParticleFilter:
         weights unchanged, and ``log_likelihood`` is 0."""
         if z is None:
             self.log_likelihood, self.resampled, self._prev = 0.0, False, None
+            self.ancestors = np.arange(self.N)
             self._estimate()
             return
         z = np.asarray(z, dtype=np.float64)
@@ -126,6 +130,7 @@ class ParticleFilter:
         if self.lookahead is not None and self._prev is not None:
             return self._auxiliary_update(z)
         self.steps += 1
+        self.ancestors = np.arange(self.N)
         self._weight(self._loglik(z))
 
     def _weight(self, ll: np.ndarray) -> None:
@@ -170,10 +175,12 @@ class ParticleFilter:
         first = self.logw + g
         top1 = first.max()
         if top1 == -math.inf:  # no particle can explain z, even roughly: weigh predict()'s cloud instead
+            self.ancestors = np.arange(self.N)
             return self._weight(self._loglik(z))
         lam = np.exp(first - top1)
         s1 = lam.sum()
         ancestors = self.resample_fn(lam / s1, self.rng)
+        self.ancestors = ancestors
         self.particles = self._move(prev[ancestors], u)
         ll = self._loglik(z) - g[ancestors]
         top2 = ll.max()
@@ -200,6 +207,7 @@ class ParticleFilter:
     def resample(self) -> None:
         """Resample now with the chosen scheme; weights become uniform; optional roughening."""
         idx = self.resample_fn(self.weights, self.rng)
+        self.ancestors = self.ancestors[idx]
         out = self._pool[0] if self._pool[0] is not self.particles else self._pool[1]
         self.particles = np.take(self.particles, idx, axis=0, out=out)
         self.logw.fill(-math.log(self.N))

@@ -9,6 +9,7 @@ Cart comparisons (:func:`log_comparison`), on the ``step`` and ``sim_time`` time
 ``/particles/<scenario>/seed<k>/<filter>``         the particle cloud in (position, velocity), coloured
                                                    by weight, every ``cloud_every`` steps (first seed)
 ``/world/bodies/cart``                             the true cart of the first run, over its geometry
+``…/<filter>/smoothed``                            ``[position, velocity]`` given the whole run (``--smooth``)
 ``/estimation/summary/<scenario>/<filter>``        ``[pos RMSE, vel RMSE, NEES, NIS, log-lik]`` (step 0)
 =================================================  ==================================================
 
@@ -94,6 +95,8 @@ def log_comparison(recorder: Recorder, result: CompareResult, *, record_seeds: i
         for i, label in enumerate(("position", "velocity")):
             band = np.column_stack([tr.x[:, i] - 2 * sd[:, i], tr.x[:, i], tr.x[:, i] + 2 * sd[:, i]])
             recorder.columns(f"{base}/{label}", band, **times)
+        if tr.smoothed is not None:
+            recorder.columns(f"{base}/smoothed", tr.smoothed, **times)
         if tr.seed == first_seed[tr.scenario]:
             for k, particles, weights in tr.clouds:
                 recorder.log(f"{PARTICLES}/{tr.scenario}/seed{tr.seed}/{name}",

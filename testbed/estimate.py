@@ -36,6 +36,8 @@ class EstimateConfig:
     cloud_every: int = option(10, "record the first seed's particle cloud every this many steps (0: never)", low=0)
     record_seeds: int = option(None, "record the first this many seeds of each scenario (none: all)", kind=int,
                                optional=True, low=1)
+    smooth: bool = option(False, "also smooth every run given the whole of it (FFBS for pf and apf, RTS for kf) "
+                          "and add the smoothed position RMSE")
     format: str = option("csv", "table file format", choices=("csv", "json"))
     seed: int = option(0, "first seed: runs use seed, seed+1, ..., seed+seeds-1", low=0)
 
@@ -54,7 +56,8 @@ def run(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool = False,
     with Recorder(rrd, metadata=meta, blueprint=blueprint("estimate")) as recorder:
         result = compare(cfg.scenarios, cfg.filters, particles=cfg.particles,
                          seeds=range(cfg.seed, cfg.seed + cfg.seeds), steps=cfg.steps, keep_clouds=cfg.cloud_every,
-                         progress=progress, resample=cfg.resample, ess_threshold=cfg.ess_threshold)
+                         progress=progress, resample=cfg.resample, ess_threshold=cfg.ess_threshold,
+                         smoothing=cfg.smooth)
         recorded = log_comparison(recorder, result, record_seeds=cfg.record_seeds)
         recorder.progress["recorded_seeds"] = recorded
         log_report(recorder, markdown_table(result.rows))

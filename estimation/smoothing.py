@@ -1,0 +1,186 @@
+"""Smoothing: the best estimate of each state given the whole run, p(x_t | z_1:T).
+
+Overview
+--------
+Particle smoothers work on the filter's stored history: at every step the weighted cloud
+``(particles, logw)`` and each particle's ``ancestors`` (its parent in the previous cloud),
+kept by :class:`History` as a ``run_filter`` step callback. Forward-filtering
+backward-sampling (FFBS) draws M trajectories backwards from the final cloud, each step
+choosing a parent for x_t+1 with probability ∝ W_t^i f(x_t+1 | x_t^i):
+
+- :func:`ffbs_exact` — every weight computed: O(N M) a step, the reference;
+- :func:`ffbs_mcmc` — the MCMC backward kernel of Dau & Chopin (2022): start from the
+  trajectory's genealogical parent, then a few independent Metropolis–Hastings moves
+  proposing i ~ W_t, accepted with min(1, f(x_t+1 | x_t^i) / f(x_t+1 | x_t^current)):
+  O(M) a step, and the chain leaves the backward kernel invariant.
+
+:class:`FixedLag` smooths online with lag L from the genealogy: x̂_{t−L | t} = Σ_i W_t^i
+x_{t−L}^{a(i)}, a(i) the ancestor L steps back. The Kalman baseline is the
+Rauch–Tung–Striebel smoother, :func:`rts`.
+
+Recommended use::
+
+    from estimation.smoothing import History, ffbs_mcmc, gaussian_transition
+    hist = History()
+    run_filter("pf", problem, run, 1000, on_step=hist)
+    paths = ffbs_mcmc(hist, gaussian_transition(F, G, Q_s, controls), M=1000, seed=0)
+    smoothed = paths.mean(axis=1)                                    # (T, d)
+
+``log_transition(t, x_prev, x_next)`` is log f(x_next | x_prev) for the step t → t+1, on
+arrays broadcasting over particles. Log-scale weights throughout.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+
+class History:
+    """A ``run_filter`` step callback that keeps each step's cloud, log-weights and ancestors."""
+
+    def __init__(self):
+        self.particles: list[np.ndarray] = []
+        self.logw: list[np.ndarray] = []
+        self.ancestors: list[np.ndarray] = []
+
+    def __call__(self, k: int, f) -> None:
+        pf = f.pf if hasattr(f, "pf") else f
+        self.particles.append(pf.particles.copy())
+        self.logw.append(pf.logw.copy())
+        self.ancestors.append(pf.ancestors.copy())
+
+    def __len__(self) -> int:
+        return len(self.particles)
+
+
+def _rng(seed) -> np.random.Generator:
+    return seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+
+
+def _normalised(logw: np.ndarray) -> np.ndarray:
+    w = np.exp(logw - logw.max())
+    return w / w.sum()
+
+
+def _draw(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
+    """M independent draws of an index with probabilities W (inverse CDF on sorted uniforms' order)."""
+    return np.minimum(np.searchsorted(np.cumsum(W), rng.random(M)), len(W) - 1)
+
+
+def gaussian_transition(F: np.ndarray, G: np.ndarray, Q: np.ndarray, controls: np.ndarray) -> Callable:
+    """log f(x' | x) for x' = F x + G u_{t+1} + N(0, Q): the cart's step (Q must be full rank)."""
+    Qi = np.linalg.inv(Q)
+    _, logdet = np.linalg.slogdet(Q)
+    c = -0.5 * (logdet + len(Q) * math.log(2.0 * math.pi))
+    FT = F.T.copy()
+
+    def log_f(t: int, x_prev: np.ndarray, x_next: np.ndarray) -> np.ndarray:
+        d = x_next - (x_prev @ FT + controls[t + 1] * G)
+        return c - 0.5 * np.einsum("...i,ij,...j->...", d, Qi, d)
+    return log_f
+
+
+def ffbs_exact(history: History, log_transition: Callable, M: int, seed=None) -> np.ndarray:
+    """M trajectories ``(T, M, d)`` by exact backward sampling: O(N M) a step (the reference)."""
+    rng = _rng(seed)
+    T = len(history)
+    X = np.empty((T, M, history.particles[0].shape[1]))
+    b = _draw(_normalised(history.logw[-1]), M, rng)
+    X[-1] = history.particles[-1][b]
+    for t in range(T - 2, -1, -1):
+        p, lw = history.particles[t], history.logw[t]
+        lk = lw[None, :] + log_transition(t, p[None, :, :], X[t + 1][:, None, :])  # (M, N)
+        lk -= lk.max(axis=1, keepdims=True)
+        W = np.exp(lk)
+        c = np.cumsum(W, axis=1)
+        u = rng.random(M) * c[:, -1]
+        b = np.minimum((c < u[:, None]).sum(axis=1), len(lw) - 1)
+        X[t] = p[b]
+    return X
+
+
+def ffbs_mcmc(history: History, log_transition: Callable, M: int, seed=None, *, moves: int = 2) -> np.ndarray:
+    """M trajectories ``(T, M, d)`` by the MCMC backward kernel (Dau & Chopin, 2022): O(M) a step.
+
+    Each trajectory's parent at t starts as its genealogical ancestor (a draw from the right
+    joint), then ``moves`` independent-proposal MH steps target W_t^i f(x_t+1 | x_t^i)."""
+    if M > len(history.logw[-1]):
+        raise ValueError(f"the MCMC kernel starts from the genealogy: M must be <= N = {len(history.logw[-1])}")
+    rng = _rng(seed)
+    T = len(history)
+    X = np.empty((T, M, history.particles[0].shape[1]))
+    idx = _draw(_normalised(history.logw[-1]), M, rng)
+    X[-1] = history.particles[-1][idx]
+    for t in range(T - 2, -1, -1):
+        p, W = history.particles[t], _normalised(history.logw[t])
+        nxt = X[t + 1]
+        b = history.ancestors[t + 1][idx]  # the parent of each trajectory's particle
+        cur = log_transition(t, p[b], nxt)
+        for _ in range(moves):
+            prop = _draw(W, M, rng)  # proposing from W_t: the acceptance ratio is the transition's alone
+            new = log_transition(t, p[prop], nxt)
+            take = np.log(rng.random(M)) < new - cur
+            b = np.where(take, prop, b)
+            cur = np.where(take, new, cur)
+        X[t] = p[b]
+        idx = b
+    return X
+
+
+class FixedLag:
+    """Online fixed-lag smoothing from the genealogy: after each step, the estimate of the state
+    ``lag`` steps back. As a ``run_filter`` step callback it fills ``estimates[t − lag]``; the last
+    ``lag`` states are given their smoothed estimates at the end of the run (:meth:`finish`)."""
+
+    def __init__(self, lag: int):
+        if lag < 0:
+            raise ValueError(f"lag must be >= 0, got {lag}")
+        self.lag = lag
+        self._clouds: list[np.ndarray] = []
+        self._anc: list[np.ndarray] = []
+        self.estimates: dict[int, np.ndarray] = {}
+        self._w = None
+        self.t = -1
+
+    def __call__(self, k: int, f) -> None:
+        pf = f.pf if hasattr(f, "pf") else f
+        self.t += 1
+        self._clouds.append(pf.particles.copy())
+        self._anc.append(pf.ancestors.copy())
+        self._w = pf.weights.copy()
+        if len(self._clouds) > self.lag + 1:
+            self._clouds.pop(0)
+            self._anc.pop(0)
+        if self.t >= self.lag:
+            self.estimates[self.t - self.lag] = self._estimate(self.lag)
+
+    def _estimate(self, back: int) -> np.ndarray:
+        a = np.arange(len(self._w))
+        for j in range(back):  # follow each particle's line back ``back`` steps
+            a = self._anc[-1 - j][a]
+        return self._w @ self._clouds[-1 - back][a]
+
+    def finish(self) -> np.ndarray:
+        """Every state's estimate, ``(T, d)``: the last ``lag`` ones from the final genealogy."""
+        for back in range(min(self.lag, self.t + 1) - 1, -1, -1):
+            self.estimates[self.t - back] = self._estimate(back)
+        return np.array([self.estimates[t] for t in range(self.t + 1)])
+
+
+def rts(xs: np.ndarray, Ps: np.ndarray, F: np.ndarray, Q: np.ndarray, G: np.ndarray,
+        controls: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rauch–Tung–Striebel with a known input: x_{k|T} = x_k + C_k (x_{k+1|T} − F x_k − G u_{k+1}),
+    C_k = P_k Fᵀ (F P_k Fᵀ + Q)⁻¹. filterpy's ``KalmanFilter.rts_smoother`` predicts with F x_k
+    alone (it takes no input), which on a driven system like the cart biases every step; with
+    zero input the two agree (tested)."""
+    xs, Ps = np.array(xs, dtype=float), np.array(Ps, dtype=float)
+    xsm, Psm = xs.copy(), Ps.copy()
+    for k in range(len(xs) - 2, -1, -1):
+        Pp = F @ Ps[k] @ F.T + Q
+        C = Ps[k] @ F.T @ np.linalg.inv(Pp)
+        xsm[k] = xs[k] + C @ (xsm[k + 1] - (F @ xs[k] + G * controls[k + 1]))
+        Psm[k] = Ps[k] + C @ (Psm[k + 1] - Pp) @ C.T
+    return xsm, Psm
