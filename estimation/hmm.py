@@ -379,8 +379,9 @@ def viterbi(pi, A, B, obs) -> tuple[np.ndarray, float]:
     return (_viterbi_compiled if numba is not None else _viterbi_numpy)(logpi, logA, logBo)
 
 
-def sample(pi, A, B, T: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """``(states, obs)`` of length T drawn with ``rng``."""
+def sample(pi, A, B, T: int, seed: int | np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``(states, obs)`` of length T drawn with ``seed`` (an int, or a Generator to draw from)."""
+    rng = np.random.default_rng(seed)  # a Generator is used as it is
     pi, A, B, _ = check_hmm(pi, A, B)
     if T < 1:
         raise ValueError(f"T must be >= 1, got {T}")
@@ -411,7 +412,7 @@ class HMMFit:
 
 
 def baum_welch(sequences: Sequence[Sequence[int]], n_states: int, n_symbols: int, *, n_iter: int = 100,
-               tol: float = 1e-6, seed: int | None = None, init: tuple | None = None) -> HMMFit:
+               tol: float = 1e-6, seed: int | np.random.Generator | None = None, init: tuple | None = None) -> HMMFit:
     """EM for (pi, A, B) over one or many sequences; the log-likelihood history never decreases.
 
     Starts from ``init = (pi, A, B)`` or, by default, Dirichlet draws from ``seed``. Stops

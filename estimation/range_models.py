@@ -78,8 +78,9 @@ class WallMap:
         i, inside = self.pixel(x, y)
         return inside & self.free_pixels.take(i)
 
-    def sample_free(self, n: int, rng: np.random.Generator) -> np.ndarray:
+    def sample_free(self, n: int, seed: int | np.random.Generator | None = None) -> np.ndarray:
         """``n`` poses uniform over the free cells (their inner 60%), with uniform yaw."""
+        rng = np.random.default_rng(seed)  # a Generator is used as it is
         lay = self.layout
         cells = np.array(lay.free_cells)
         pick = cells[rng.integers(len(cells), size=n)]

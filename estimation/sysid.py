@@ -80,7 +80,7 @@ class Posterior:
 
 
 def identify(problem: CartProblem, run: CartRun, *, n_samples: int, burn_in: int,
-             prior_damping: float = 1.0, prior_sigma: float = 0.1, seed: int | None = None,
+             prior_damping: float = 1.0, prior_sigma: float = 0.1, seed: int | np.random.Generator | None = None,
              progress: bool = False) -> Posterior:
     """Posterior over (b, σ) from the run's readings (a Gaussian position sensor). The chain's length
     is required: ``testbed identify`` takes its defaults from one place, its config."""

@@ -51,7 +51,7 @@ class TabularAgent:
 
     def __init__(self, n_states: int, n_actions: int, *, alpha: float = 0.1, gamma: float = 0.99,
                  policy: Policy | None = None, q_init: float = 0.0, omega: float | None = None,
-                 seed: int | None = None):
+                 seed: int | np.random.Generator | None = None):
         for name, v in (("n_states", n_states), ("n_actions", n_actions)):
             if not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -66,7 +66,8 @@ class TabularAgent:
         self.n_states, self.n_actions = int(n_states), int(n_actions)
         self.alpha, self.gamma, self.omega, self.q_init = float(alpha), float(gamma), omega, float(q_init)
         self.policy = policy if policy is not None else EpsilonGreedy(0.1)
-        self.seed = seed
+        # a Generator is drawn from as it is; only an int seed can be saved with the agent
+        self.seed = None if isinstance(seed, np.random.Generator) else seed
         self.rng = np.random.default_rng(seed)
         self.q = np.full((self.n_states, self.n_actions), self.q_init)
         self.visits = np.zeros((self.n_states, self.n_actions), dtype=np.int64)

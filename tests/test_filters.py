@@ -103,3 +103,16 @@ def test_the_auxiliary_pf_keeps_more_particles_alive_on_a_peaked_likelihood():
         run_filter(name, sharp, run, 500, seed=np.random.default_rng(7), on_step=lambda k, f: kept.append(f.pf.ess))
         ess[name] = np.mean(kept)
     assert ess["apf"] > 1.5 * ess["pf"], ess
+
+
+def test_the_pf_innovation_covariance_is_the_kfs_on_the_linear_cart(gaussian):
+    """On a linear-Gaussian model the PF's predictive S (spread of h(x) plus R) is the KF's S."""
+    problem, run = gaussian
+    kf, pf = make_filter("kf", problem, run), make_filter("pf", problem, run, 20_000)
+    ratios = []
+    for k in range(len(run.truth)):
+        for f in (kf, pf):
+            f.predict(run.controls[k])
+            f.update(run.measurements[k])
+        ratios.append(pf.S[0, 0] / kf.S[0, 0])
+    assert 0.9 < min(ratios) and max(ratios) < 1.1

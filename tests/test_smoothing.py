@@ -104,3 +104,28 @@ def test_compare_adds_smoothed_columns_where_a_smoother_applies():
     assert "smoothed_rmse" in rows["gaussian", "KF"] and "smoothed_rmse" in rows["range", "PF"]
     assert "smoothed_rmse" not in rows["range", "UKF"]
     assert rows["gaussian", "PF"]["smoothed_rmse"] < rows["gaussian", "PF"]["pos_rmse"]
+
+
+def test_backward_sampling_weighs_each_parent_by_its_filter_weight_and_transition():
+    """Two parents equally far from the one child: drawn 9 to 1, as their filter weights."""
+    hist = History()
+    hist.particles = [np.array([[0.0], [10.0]]), np.array([[5.0], [5.0]])]
+    hist.logw = [np.log([0.9, 0.1]), np.log([0.5, 0.5])]
+    hist.ancestors = [np.arange(2), np.array([0, 1])]
+
+    def log_f(t, x_prev, x_next):
+        return -0.5 * ((x_next - x_prev)[..., 0] / 10.0) ** 2
+
+    for sampler in (ffbs_exact, ffbs_mcmc):
+        paths = sampler(hist, log_f, 2, seed=0) if sampler is ffbs_mcmc else sampler(hist, log_f, 4000, seed=0)
+        if sampler is ffbs_mcmc:  # M <= N: repeat over seeds
+            draws = np.concatenate([ffbs_mcmc(hist, log_f, 2, seed=s, moves=5)[0, :, 0] for s in range(2000)])
+        else:
+            draws = paths[0, :, 0]
+        assert abs(np.mean(draws == 0.0) - 0.9) < 0.03, sampler.__name__
+    # a nearer parent wins in proportion to the transition density too
+    hist.particles[1] = np.array([[2.0], [2.0]])
+    draws = ffbs_exact(hist, log_f, 4000, seed=1)[0, :, 0]
+    p0 = 0.9 * math.exp(-0.5 * 0.2 ** 2)
+    p1 = 0.1 * math.exp(-0.5 * 0.8 ** 2)
+    assert abs(np.mean(draws == 0.0) - p0 / (p0 + p1)) < 0.03
