@@ -99,21 +99,39 @@ def smooth(name: str, trace: FilterTrace, problem: CartProblem, run: CartRun, hi
     return None
 
 
+class CloudKeeper:
+    """A step callback that keeps a particle filter's cloud every ``every`` steps, as
+    ``(step, particles, weights)`` — a collector in the style of the particles package."""
+
+    def __init__(self, every: int):
+        self.every, self.clouds = int(every), []
+
+    def __call__(self, k: int, f) -> None:
+        if k % self.every == 0:
+            self.clouds.append((k, f.particles.copy(), f.weights.copy()))
+
+
+def _both(first, second):
+    return first if second is None else (lambda k, f: (first(k, f), second(k, f)))
+
+
 def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000,
                keep_clouds: int = 0, on_step=None, smoothing: bool = False, **pf_kwargs) -> FilterTrace:
     """Filter one run through the :class:`~estimation.filters.Filter` protocol alone. A reading
     that is NaN (missing) is passed as ``update(None)``. ``on_step(k, f)`` is called after each
     step; ``keep_clouds=k`` keeps a particle filter's cloud every k steps (for recordings)."""
     f = make_filter(name, problem, run, n_particles, **pf_kwargs)
+    clouds = CloudKeeper(keep_clouds) if keep_clouds and name in PARTICLE_FILTERS else None
+    if clouds is not None:
+        on_step = _both(clouds, on_step)
     history = None
     if smoothing and name in PARTICLE_FILTERS:
         from .smoothing import History
-        history, user = History(), on_step
-        on_step = history if user is None else (lambda k, f_: (history(k, f_), user(k, f_)))
+        history = History()
+        on_step = _both(history, on_step)
     T = len(run.truth)
     xs, Ps = np.zeros((T, 2)), np.zeros((T, 2, 2))
     nis, ll = np.full(T, np.nan), np.zeros(T)
-    clouds = []
     spent = 0.0
     for k in range(T):
         z = run.measurements[k]
@@ -125,15 +143,13 @@ def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int =
         if f.y is not None:
             nis[k] = innovation_stats(f.y, f.S)[1]
         xs[k], Ps[k] = f.x, f.P
-        if keep_clouds and name in PARTICLE_FILTERS and k % keep_clouds == 0:
-            clouds.append((k, f.particles.copy(), f.weights.copy()))
         if on_step is not None:
             on_step(k, f)
     e = xs - run.truth
     nees = np.einsum("ti,tij,tj->t", e, np.linalg.inv(Ps), e)
     trace = FilterTrace(problem.scenario.name, f.name, n_particles if name in PARTICLE_FILTERS else None, run.seed,
                         xs, Ps, nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
-                        float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds)
+                        float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds.clouds if clouds is not None else [])
     if smoothing:
         trace.smoothed = smooth(name, trace, problem, run, history)
         if trace.smoothed is not None:

@@ -150,13 +150,14 @@ def read_cart_run(rec, scenario: str = "gaussian", seed: int | None = None, *, s
 
 
 def read_estimates(rec, scenario: str, seed: int) -> dict[str, dict[str, np.ndarray]]:
-    """``{filter: {"position": (T, 3), "velocity": (T, 3)}}`` bands ``[x − 2σ, x, x + 2σ]`` of one run."""
+    """``{filter: {"position": (T, 3), "velocity": (T, 3)}}`` bands ``[x − 2σ, x, x + 2σ]`` of one run, and
+    ``"smoothed"`` ``(T, 2)`` where the run was smoothed."""
     base = f"/{ESTIMATION}/{scenario}/seed{seed}/"
     out: dict[str, dict[str, np.ndarray]] = {}
     for entity in rec.entities:
         if entity.startswith(base):
             rest = entity[len(base):].split("/")
-            if len(rest) == 2 and rest[1] in ("position", "velocity"):
+            if len(rest) == 2 and rest[1] in ("position", "velocity", "smoothed"):
                 out.setdefault(rest[0], {})[rest[1]] = rec.series(entity)[1]
     return out
 

@@ -77,6 +77,9 @@ def _estimate(plt, rec):
             ax.plot(err, color=f"C{j}", label=name)
             ax.fill_between(np.arange(len(err)), b[:, 0] - truth[:, 0], b[:, 2] - truth[:, 0], color=f"C{j}",
                             alpha=0.15)
+            if "smoothed" in bands:
+                ax.plot(bands["smoothed"][:, 0] - truth[:, 0], color=f"C{j}", ls="--", lw=1.0,
+                        label=f"{name}, smoothed")
         ax.axhline(0, color="k", lw=0.5)
         ax.set(ylabel="position error (m)", title=f"{scenario}, seed {seed}: estimate − truth, ±2σ")
         ax.legend(fontsize=7, ncol=4)

@@ -299,3 +299,19 @@ def test_a_full_disk_stops_learn_with_one_line(tmp_path):
         assert rec.status["status"] == "failed" and len(rec.series("/actions")[0]) > 1000
     finally:
         subprocess.run(["umount", str(mnt)], capture_output=True)
+
+
+def test_estimate_smooth_end_to_end(tmp_path):
+    est = _cli("estimate", "--scenarios", "gaussian,range", "--filters", "kf,pf", "--particles", "300", "--seeds",
+               "2", "--steps", "40", "--smooth", "--quiet", "--out", tmp_path)
+    assert est.returncode == 0, est.stderr
+    assert "smoothed pos RMSE |" in est.stdout
+    rrd = next(tmp_path.glob("estimate-*.rrd"))
+    rec = read_recording(rrd)
+    assert {"/estimation/gaussian/seed0/PF-300/smoothed", "/estimation/gaussian/seed0/KF/smoothed",
+            "/estimation/range/seed1/PF-300/smoothed"} <= set(rec.entities)
+    from estimation.record import read_estimates
+    est0 = read_estimates(rec, "gaussian", 0)
+    assert est0["KF"]["smoothed"].shape == (40, 2) and est0["PF-300"]["smoothed"].shape == (40, 2)
+    rep = _cli("replay", rrd, "--verify")
+    assert rep.returncode == 0 and "verify: OK" in rep.stdout
