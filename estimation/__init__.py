@@ -13,6 +13,8 @@ Recommended import::
   ``update(None)`` for a missing reading, ``x``, ``P``, ``log_likelihood``, ``y``, ``S``) over
   filterpy's ``KalmanFilter``, ``ExtendedKalmanFilter`` and ``UnscentedKalmanFilter`` and the
   particle filter (bootstrap or auxiliary), set up for the cart;
+- :mod:`estimation.smoothing`: FFBS (exact, and the O(N) MCMC backward kernel), fixed-lag
+  smoothing, and the RTS smoother with a known input;
 - :mod:`estimation.cart`: the cart's exact linear model and the scenarios (a)–(d);
 - :mod:`estimation.compare`: the comparison harness (RMSE, NEES, NIS, time, log-likelihood);
 - :mod:`estimation.hmm` and :mod:`estimation.mcmc`: forward/Viterbi/Baum-Welch, and

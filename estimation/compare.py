@@ -3,7 +3,8 @@
 Recommended use::
 
     from estimation.compare import compare, markdown_table
-    result = compare(["gaussian", "outliers"], ["kf", "ukf", "pf"], particles=[1000], seeds=range(10))
+    result = compare(["gaussian", "outliers"], ["kf", "ukf", "pf", "apf"], particles=[1000], seeds=range(10),
+                     smoothing=True)   # adds smoothed_rmse: RTS for kf, FFBS for pf and apf
     print(markdown_table(result.rows))
     result.write("recordings/estimate.csv")      # or .json
 
@@ -80,7 +81,7 @@ class FilterTrace:
 #: The cart's process noise enters through the force alone (Q has rank 1), so the transition
 #: density between two particles is zero off a line and backward sampling would only retrace
 #: the genealogy. The smoothers' transition adds this much independent noise (1 mm, 1 mm/s);
-#: measured on scenario (a), FFBS then matches RTS to 1%.
+#: measured on scenario (a) over 20 runs, FFBS then comes within 2% of RTS.
 SMOOTHING_JITTER = np.diag([1e-3 ** 2, 1e-3 ** 2])
 
 
@@ -190,7 +191,7 @@ def summarise(traces: list[FilterTrace]) -> dict:
 
 
 def _smoothed(traces: list[FilterTrace]) -> dict:
-    if all(t.smoothed is None for t in traces) or not any(hasattr(t, "smoothed") for t in traces):
+    if all(t.smoothed is None for t in traces):
         return {}
     v, ci = _mean_ci([t.smoothed_rmse for t in traces])
     return {"smoothed_rmse": v, "smoothed_rmse_ci": ci}
