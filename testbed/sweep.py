@@ -307,8 +307,7 @@ def _experiment_metrics(experiment: str, cfg, out: Path, probe_every: int) -> tu
     post, comparison, _ = identify.run(cfg, out=out, stem="cell")
     s = post.summary()
     return {"damping": s["damping"]["mean"], "damping_error": abs(s["damping"]["mean"] - s["damping"]["true"]),
-            "sigma": s["sigma"]["mean"], "tuned_rmse": comparison["tuned"]["pos_rmse"]
-            if "tuned" in comparison else math.nan}, None
+            "sigma": s["sigma"]["mean"], "tuned_rmse": comparison["posterior"]["pos_rmse"]}, None
 
 
 def run_cell(job: dict) -> dict:

@@ -243,3 +243,18 @@ def test_groups_are_ranked_by_the_first_metric_then_the_next():
     assert [g["params"]["a"] for g in sweep.rank("learn", gs)] == [2, 1, 0, 4, 3]
     est = [{"params": {"a": i}, "cells": 1, "failed": 0, "_curves": [], "rmse": v} for i, v in enumerate([0.3, 0.1, 0.2])]
     assert [g["params"]["a"] for g in sweep.rank("estimate", est)] == [1, 2, 0]  # smaller RMSE first
+
+
+@pytest.mark.parametrize("text, metrics", [
+    ('experiment = "estimate"\nseeds = 2\n[base]\nscenarios = ["gaussian"]\nseeds = 2\nsteps = 30\n'
+     '[grid]\nfilters = [["kf"], ["pf"]]\nparticles = [[200]]\n', ["rmse", "nees", "nis", "loglik"]),
+    ('experiment = "identify"\nseeds = 2\n[base]\nsamples = 60\nburn_in = 20\nsteps = 30\n',
+     ["damping", "damping_error", "sigma", "tuned_rmse"]),
+    ('experiment = "localize"\nseeds = 1\n[base]\nlayout = "grid3x3"\nsteps = 6\nseeds = 1\n'
+     'particles = "200"\nmethods = ["mcl", "hmm"]\n[grid]\nslip = [0.0, 0.2]\n', ["mcl.success", "hmm.rmse"]),
+])
+def test_every_experiment_sweeps_with_its_own_metrics(tmp_path, text, metrics):
+    res = sweep.sweep(sweep.load_spec(_spec(tmp_path, text)), tmp_path / "out", backend="serial")
+    assert res["failed"] == 0, [r["error"] for r in res["rows"]]
+    for row in res["rows"]:
+        assert all(math.isfinite(row[m]) for m in metrics), row
