@@ -151,6 +151,27 @@ def _sweep(plt, rec, window: int):
     return fig
 
 
+def _sweep_bars(plt, rec):
+    """A sweep without curves (estimate, localize, identify): its ranking metric per group, ± 95% CI."""
+    from .sweep import METRICS, read_summary_metrics
+    groups = read_summary_metrics(rec)
+    if not groups:
+        raise ValueError(f"{rec.path}: a sweep summary with no groups")
+    experiment = rec.metadata.get("experiment", "")
+    names = next(iter(groups.values()))
+    wanted = METRICS.get(experiment, [(next(iter(names)), None)])[0][0]
+    metric = next((m for m in names if m == wanted or m.endswith("." + wanted)), next(iter(names)))
+    labels = list(groups)
+    means = [groups[g].get(metric, (np.nan, np.nan))[0] for g in labels]
+    cis = [groups[g].get(metric, (np.nan, np.nan))[1] for g in labels]
+    fig, ax = plt.subplots(figsize=(8, 0.5 * len(labels) + 1.5))
+    y = np.arange(len(labels))[::-1]
+    ax.barh(y, means, xerr=np.nan_to_num(cis), color="C0", alpha=0.7)
+    ax.set_yticks(y, labels, fontsize=7)
+    ax.set(xlabel=f"{metric} (mean, 95% CI over seeds)", title=f"sweep: {experiment}, best first")
+    return fig
+
+
 def plot(recs: list, out: Path, *, window: int = 20) -> Path:
     """Draw ``recs`` (recordings of one kind) to ``out`` (PNG)."""
     plt = _pyplot()
@@ -168,9 +189,7 @@ def plot(recs: list, out: Path, *, window: int = 20) -> Path:
         fig = _localize(plt, recs[0])
     elif kind == "sweep":
         from .sweep import read_summary_curves
-        if not read_summary_curves(recs[0]):
-            raise ValueError(f"{recs[0].path}: a sweep summary with no curves (only learn sweeps have them)")
-        fig = _sweep(plt, recs[0], window)
+        fig = _sweep(plt, recs[0], window) if read_summary_curves(recs[0]) else _sweep_bars(plt, recs[0])
     elif kind == "identify" and read_identification(recs[0]) is not None:
         fig = _identify(plt, recs[0])
     else:

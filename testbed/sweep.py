@@ -493,6 +493,21 @@ def log_summary(path: Path, spec: Spec, gs: list[dict], metadata: dict) -> Path:
     return path
 
 
+def read_summary_metrics(rec) -> dict[str, dict[str, tuple[float, float]]]:
+    """``{group label: {metric: (mean, ci)}}`` from a sweep's summary recording, best group first."""
+    prefix = f"/{SWEEP}/g"
+    groups_: dict[int, dict] = {}
+    for entity in rec.entities:
+        if not entity.startswith(prefix):
+            continue
+        head, _, metric = entity[len(prefix):].partition("/")
+        if metric in ("label", "return") or not head.isdigit():
+            continue
+        mean, ci = rec.series(entity)[1][-1].tolist()
+        groups_.setdefault(int(head), {})[metric.replace("\\", "")] = (mean, ci)
+    return {(rec.text(f"{SWEEP}/g{k}/label") or f"g{k}"): groups_[k] for k in sorted(groups_)}
+
+
 def read_summary_curves(rec) -> dict[str, np.ndarray]:
     """``{group label: (n, 3) [lo, mean, hi]}`` from a sweep's summary recording, best group first."""
     out = {}

@@ -258,3 +258,17 @@ def test_every_experiment_sweeps_with_its_own_metrics(tmp_path, text, metrics):
     assert res["failed"] == 0, [r["error"] for r in res["rows"]]
     for row in res["rows"]:
         assert all(math.isfinite(row[m]) for m in metrics), row
+
+
+def test_a_sweep_without_curves_plots_its_ranking_metric(tmp_path):
+    from sim.recording import read_recording
+    from testbed.plot import plot
+    text = ('experiment = "estimate"\nseeds = 2\n[base]\nscenarios = ["gaussian"]\nseeds = 2\nsteps = 30\n'
+            '[grid]\nfilters = [["kf"], ["pf"]]\nparticles = [[200]]\n')
+    res = sweep.sweep(sweep.load_spec(_spec(tmp_path, text)), tmp_path / "out", backend="serial", record="summary")
+    rec = read_recording(res["summary"])
+    got = sweep.read_summary_metrics(rec)
+    assert list(got) == [", ".join(f"{k}={v}" for k, v in g["params"].items()) for g in res["groups"]]
+    best = res["groups"][0]
+    assert got[list(got)[0]]["rmse"] == pytest.approx((best["rmse"], best["rmse_ci"]))
+    assert plot([rec], tmp_path / "s.png").stat().st_size > 10_000
