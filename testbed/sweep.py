@@ -631,11 +631,20 @@ def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     pool.shutdown()
 
 
-def _execute_ray(jobs: list[dict], workers: int, address: str | None, done) -> None:
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """A HOST:PORT that nothing answers is an error now: ``ray.init`` retries it for minutes."""
+    import socket
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ConfigError(f"--ray-address {address!r}: must be auto or HOST:PORT")
     try:
-        import ray
-    except ImportError:
-        raise ConfigError('--backend ray needs Ray: pip install ".[ray]"') from None
+        socket.create_connection((host.removeprefix("ray://"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ConfigError(f"--ray-address {address}: no Ray cluster answers there ({exc})") from None
+
+
+def _execute_ray(jobs: list[dict], workers: int, address: str | None, done) -> None:
+    import ray
     started = not ray.is_initialized()
     if started:
         if address:
@@ -664,6 +673,15 @@ def sweep(spec: Spec, out: Path, *, backend: str = "process", workers: int | Non
           progress: bool = False, metadata: dict | None = None) -> dict:
     """Run the missing cells of ``spec`` into ``out``; write the table and (``record``) the summary."""
     workers = workers or os.cpu_count() or 1
+    if backend not in BACKENDS:
+        raise ConfigError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if backend == "ray":  # before anything is written
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise ConfigError('--backend ray needs Ray: pip install ".[ray]"') from None
+        if ray_address and ray_address != "auto":
+            _check_reachable(ray_address)
     every = prepare(spec, out, max_cells=max_cells)
     have = load_rows(out)
     keep = {k: r for k, r in have.items() if not (retry_failed and r["status"] != "ok")}

@@ -272,3 +272,10 @@ def test_a_sweep_without_curves_plots_its_ranking_metric(tmp_path):
     best = res["groups"][0]
     assert got[list(got)[0]]["rmse"] == pytest.approx((best["rmse"], best["rmse_ci"]))
     assert plot([rec], tmp_path / "s.png").stat().st_size > 10_000
+
+
+def test_an_unreachable_ray_address_is_refused_before_anything_is_written(tmp_path):
+    pytest.importorskip("ray")
+    out = tmp_path / "out"
+    res = _cli("sweep", _spec(tmp_path), "--out", out, "--backend", "ray", "--ray-address", "127.0.0.1:1", "--quiet")
+    assert res.returncode == 2 and "no Ray cluster answers there" in res.stderr and not out.exists()
