@@ -23,7 +23,6 @@ import dataclasses
 import time
 
 import _isolate  # noqa: F401
-import numpy as np
 
 from estimation.maze_compare import compare_localizers, markdown_table, summarise
 from estimation.mcl import KLD, Recovery

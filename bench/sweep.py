@@ -12,6 +12,7 @@ scheduling plus writing its row — is the wall time not spent inside the cells,
 from __future__ import annotations
 
 import argparse
+import pickle
 import tempfile
 import time
 from pathlib import Path
@@ -62,8 +63,22 @@ def main(argv=None) -> int:
                 ([(f"ray, {args.workers} CPUs", dict(backend="ray", workers=args.workers))] if args.ray else []):
             results[name] = timed(spec, tmp / name.split(",")[0], **kw)
         base_t, base = results["serial"]
+        job = sweep._jobs(spec, sweep.cells(spec)[:1], None)[0]
+        row = dict(base["rows"][0])
+        curve = row.pop("_curve") or []
+        print(f"what travels per cell: the job {len(pickle.dumps(job))} bytes; back, the row "
+              f"{len(pickle.dumps(row))} bytes and the curve {len(pickle.dumps(curve))} bytes "
+              f"({len(curve)} episodes)")
+        if args.ray:
+            import ray
+            t0 = time.perf_counter()
+            ray.init(num_cpus=args.workers, include_dashboard=False, log_to_driver=False)
+            t1 = time.perf_counter()
+            ray.shutdown()
+            print(f"a local Ray with {args.workers} CPUs: start {t1 - t0:.1f} s, shutdown "
+                  f"{time.perf_counter() - t1:.1f} s")
         strip = [{k: v for k, v in r.items() if k != "wall_time"} for r in base["rows"]]
-        print(f"64-cell learning sweep (grid3x3, 120 episodes a cell), same run:")
+        print("64-cell learning sweep (grid3x3, 120 episodes a cell), same run:")
         for name, (t, res) in results.items():
             inside = sum(r["wall_time"] for r in res["rows"])
             workers = 1 if name == "serial" else args.workers

@@ -205,18 +205,23 @@ class CompareResult:
 
     def write(self, path: str | Path) -> Path:
         """The table as CSV (``.csv``) or JSON (``.json``)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        if path.suffix == ".json":
-            path.write_text(json.dumps(self.rows, indent=2))
-        elif path.suffix == ".csv":
-            with open(path, "w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(self.rows[0]))
-                w.writeheader()
-                w.writerows(self.rows)
-        else:
-            raise ValueError(f"{path}: the table is written as .csv or .json")
-        return path
+        return write_rows(self.rows, path)
+
+
+def write_rows(rows: list[dict], path: str | Path) -> Path:
+    """Table rows as CSV (``.csv``; the columns are every key any row has) or JSON (``.json``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.suffix == ".json":
+        path.write_text(json.dumps(rows, indent=2))
+    elif path.suffix == ".csv":
+        with open(path, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(dict.fromkeys(k for r in rows for k in r)))
+            w.writeheader()
+            w.writerows(rows)
+    else:
+        raise ValueError(f"{path}: the table is written as .csv or .json")
+    return path
 
 
 def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismatch"),

@@ -174,14 +174,12 @@ def particle(lin: LinearCart, sensor, disturbance_std: float, x0: np.ndarray, P0
         out += force[:, None] * G
         return out
 
-    lookahead = None
-    if auxiliary:
-        def lookahead(p, u, z):  # the first-stage weight: p(z | the mean move of each particle)
-            mean = p @ F_T + (0.0 if u is None else u) * G
-            return sensor.logpdf(z, mean)
+    def lookahead(p, u, z):  # the first-stage weight: p(z | the mean move of each particle)
+        return sensor.logpdf(z, p @ F_T + (0.0 if u is None else u) * G)
 
     pf = ParticleFilter(init, transition, lambda p, z: sensor.logpdf(z, p), resample=resample,
-                        ess_threshold=ess_threshold, roughening=roughening, seed=rng, lookahead=lookahead)
+                        ess_threshold=ess_threshold, roughening=roughening, seed=rng,
+                        lookahead=lookahead if auxiliary else None)
     return ParticleAdapter(pf, sensor, "APF" if auxiliary else "PF")
 
 

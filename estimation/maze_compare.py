@@ -175,20 +175,18 @@ def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str 
     t0 = time.perf_counter()
     mcl = MCL(setup.walls, n=count, slip=setup.slip, sensor=setup.sensor(sensor), init=init, kld=kld,
               recovery=recovery, seed=rng)
-    mcl.update(w.ranges[0])
-    poses, used, covs = [mcl.pose], [mcl.n], [mcl.cov]
-    elapsed = time.perf_counter() - t0
-    if callback:
-        callback(0, mcl)
-    for t, a in enumerate(w.actions, start=1):
-        t0 = time.perf_counter()
-        mcl.predict(int(a))
+    poses, used, covs = [], [], []
+    elapsed = 0.0
+    for t in range(w.steps + 1):
+        if t:
+            t0 = time.perf_counter()
+            mcl.predict(int(w.actions[t - 1]))
         mcl.update(w.ranges[t])
-        pose = mcl.pose
+        pose, cov = mcl.estimate()
         elapsed += time.perf_counter() - t0
         poses.append(pose)
+        covs.append(cov)
         used.append(mcl.n)
-        covs.append(mcl.cov)
         if callback:
             callback(t, mcl)
     return Track("mcl", np.array(poses), elapsed, np.array(used), np.array(covs))
@@ -429,21 +427,3 @@ def markdown_table(rows: list[dict]) -> str:
             line += f" {num(r.get('recovered'), '.0%')} | {num(r.get('recovery_median'), '.0f')} |"
         out.append(line)
     return "\n".join(out)
-
-
-def write_table(rows: list[dict], path) -> "Path":
-    """The rows as CSV (``.csv``) or JSON (``.json``)."""
-    import csv
-    import json
-    from pathlib import Path
-
-    path = Path(path)
-    if path.suffix == ".json":
-        path.write_text(json.dumps(rows, indent=2))
-    else:
-        keys = list(dict.fromkeys(k for r in rows for k in r))
-        with open(path, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=keys)
-            w.writeheader()
-            w.writerows(rows)
-    return path

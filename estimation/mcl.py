@@ -277,18 +277,23 @@ class MCL:
         near = np.hypot(p[:, 0] - centre[0], p[:, 1] - centre[1]) < 0.5 * s
         return p[near], w[near] / w[near].sum()
 
+    def estimate(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(pose, cov)``: the weighted mean (circular in yaw) of the particles within half a cell
+        of the heaviest cell's best particle — the mode's cluster, since a mean over several
+        hypotheses (early in global localisation, after a slip) lies between them, in no cell —
+        and the weighted covariance (2 x 2) of their positions."""
+        pn, wn = self._mode()
+        xy = wn @ pn[:, :2]
+        d = pn[:, :2] - xy
+        yaw = math.atan2(float(wn @ np.sin(pn[:, 2])), float(wn @ np.cos(pn[:, 2])))
+        return np.array([xy[0], xy[1], yaw]), (d * wn[:, None]).T @ d
+
     @property
     def pose(self) -> np.ndarray:
-        """The estimate: the weighted mean (circular in yaw) of the particles within half a cell of
-        the heaviest cell's best particle — the mode's cluster, since a mean over several
-        hypotheses (early in global localisation, after a slip) lies between them, in no cell."""
-        pn, wn = self._mode()
-        yaw = math.atan2(float(wn @ np.sin(pn[:, 2])), float(wn @ np.cos(pn[:, 2])))
-        return np.array([float(wn @ pn[:, 0]), float(wn @ pn[:, 1]), yaw])
+        """The estimate's pose (see :meth:`estimate`)."""
+        return self.estimate()[0]
 
     @property
     def cov(self) -> np.ndarray:
-        """The weighted covariance of the mode cluster's positions (2 x 2), around :attr:`pose`."""
-        pn, wn = self._mode()
-        d = pn[:, :2] - wn @ pn[:, :2]
-        return (d * wn[:, None]).T @ d
+        """The estimate's position covariance (see :meth:`estimate`)."""
+        return self.estimate()[1]

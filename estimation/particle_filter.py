@@ -179,30 +179,16 @@ class ParticleFilter:
             return self._weight(self._loglik(z))
         lam = np.exp(first - top1)
         s1 = lam.sum()
-        ancestors = self.resample_fn(lam / s1, self.rng)
-        self.ancestors = ancestors
+        self.ancestors = ancestors = self.resample_fn(lam / s1, self.rng)
         self.particles = self._move(prev[ancestors], u)
-        ll = self._loglik(z) - g[ancestors]
-        top2 = ll.max()
-        if math.isnan(top2) or top2 == math.inf:
-            raise ValueError(f"loglik_fn returned NaN or +inf at update {self.steps}")
-        if top2 == -math.inf:
-            self.log_likelihood = self.total_log_likelihood = -math.inf
-            self.resampled = False
-            self.logw.fill(-math.log(self.N))
-            self.weights.fill(1.0 / self.N)
-            return
-        w = np.exp(ll - top2, out=self.weights)
-        s2 = w.sum()
-        w *= 1.0 / s2
-        self.log_likelihood = float(top1 + math.log(s1) + top2 + math.log(s2 / self.N))
-        self.total_log_likelihood += self.log_likelihood
-        self.logw = ll - (top2 + math.log(s2))
-        self.ess = float(1.0 / np.dot(w, w))
-        self._estimate()
-        self.resampled = self.ess < self.ess_threshold * self.N
-        if self.resampled:
-            self.resample()
+        # the survivors carry equal weight; the second stage is a plain update by p(z | x') / g, whose
+        # evidence (1/N) Σ p/g times the first stage's Σ W g is the step's p̂(z)
+        self.logw.fill(-math.log(self.N))
+        self._weight(self._loglik(z) - g[ancestors])
+        if math.isfinite(self.log_likelihood):
+            stage1 = top1 + math.log(s1)
+            self.log_likelihood += stage1
+            self.total_log_likelihood += stage1
 
     def resample(self) -> None:
         """Resample now with the chosen scheme; weights become uniform; optional roughening."""

@@ -227,7 +227,8 @@ def log_localization(recorder: Recorder, result, setup, *, record_seeds: int | N
     recorder.static(f"{LOCALIZE}/map", rr.Boxes2D(centers=[((c + 0.5) * s, (r + 0.5) * s) for c, r in walls],
                                                   half_sizes=[(0.5 * s, 0.5 * s)] * len(walls),
                                                   colors=[(90, 90, 90)]))
-    recorder.static(f"{LOCALIZE}/map/height", rr.Scalars([height]))  # to turn the map frame back into world y
+    # the grid's shape: the map frame back into world y, and a map with no inner walls at all
+    recorder.static(f"{LOCALIZE}/map/size", rr.Scalars([lay.rows, lay.cols, s]))
     seeds = result.seeds[:record_seeds] if record_seeds is not None else result.seeds
     for i, seed in enumerate(seeds):
         w = result.walks[i]
@@ -305,21 +306,34 @@ def read_localization(rec) -> dict | None:
     return {"seeds": dict(sorted(seeds.items())), "summary": summary}
 
 
+def read_map(rec) -> tuple[np.ndarray, float] | None:
+    """The recorded maze as ``(occupied, cell_size)``: a (rows, cols) boolean grid, row 0 the top
+    (largest y), as the layout file reads; None if the recording holds no map."""
+    boxes = rec.static(f"{LOCALIZE}/map")
+    size = rec.static(f"{LOCALIZE}/map/size").get("Scalars:scalars")
+    if size is None:
+        return None
+    rows, cols, s = np.ravel(size[len(size) - 1].as_py()).tolist()
+    rows, cols = int(rows), int(cols)
+    centres = np.array(boxes["Boxes2D:centers"][0].as_py()).reshape(-1, 2) if "Boxes2D:centers" in boxes \
+        else np.zeros((0, 2))
+    occupied = np.zeros((rows, cols), dtype=bool)
+    occupied[(centres[:, 1] / s).astype(int), (centres[:, 0] / s).astype(int)] = True
+    return occupied, s
+
+
 def read_cloud(rec, seed: int, step: int) -> tuple[np.ndarray, np.ndarray]:
     """The MCL cloud of ``seed`` at ``step``: poses ``(N, 3)`` in world metres and weights ``(N,)``."""
-    static = rec.static(f"{LOCALIZE}/map/height").get("Scalars:scalars")
-    height = float(np.ravel(static[len(static) - 1].as_py())[0]) if static is not None else None
+    maze = read_map(rec)
+    height = maze[0].shape[0] * maze[1] if maze is not None else None
     t = rec.table(f"{LOCALIZE}/{seed}/mcl/particles")
-    tw = rec.table(f"{LOCALIZE}/{seed}/mcl/weights")
-    if t is None or tw is None or height is None:
+    if t is None or height is None:
         raise KeyError(f"{rec.path}: no MCL cloud recorded for seed {seed}")
     k = int(np.nonzero(np.asarray(t.column("step").to_numpy()) == step)[0][0])
     origins = np.array(t.column("Arrows2D:origins")[k].as_py(), dtype=np.float64)
     vectors = np.array(t.column("Arrows2D:vectors")[k].as_py(), dtype=np.float64)
     poses = np.column_stack([origins[:, 0], height - origins[:, 1], np.arctan2(-vectors[:, 1], vectors[:, 0])])
-    kw = int(np.nonzero(np.asarray(tw.column("step").to_numpy()) == step)[0][0])
-    tensor = tw.column("Tensor:data")[kw].values[0]
-    weights = tensor["buffer"].value.values.to_numpy(zero_copy_only=False).astype(np.float64)
+    weights = rec.tensor(f"{LOCALIZE}/{seed}/mcl/weights", at=step).astype(np.float64)
     return poses, weights
 
 

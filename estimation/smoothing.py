@@ -66,8 +66,17 @@ def _normalised(logw: np.ndarray) -> np.ndarray:
 
 
 def _draw(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
-    """M independent draws of an index with probabilities W (inverse CDF on sorted uniforms' order)."""
+    """M independent draws of an index with probabilities W (the inverse CDF of M uniforms)."""
     return np.minimum(np.searchsorted(np.cumsum(W), rng.random(M)), len(W) - 1)
+
+
+def _last_step(history: History, M: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """The trajectories' array ``(T, M, d)`` with its last step drawn from the final cloud, and the
+    indices drawn."""
+    X = np.empty((len(history), M, history.particles[0].shape[1]))
+    idx = _draw(_normalised(history.logw[-1]), M, rng)
+    X[-1] = history.particles[-1][idx]
+    return X, idx
 
 
 def gaussian_transition(F: np.ndarray, G: np.ndarray, Q: np.ndarray, controls: np.ndarray) -> Callable:
@@ -86,11 +95,8 @@ def gaussian_transition(F: np.ndarray, G: np.ndarray, Q: np.ndarray, controls: n
 def ffbs_exact(history: History, log_transition: Callable, M: int, seed=None) -> np.ndarray:
     """M trajectories ``(T, M, d)`` by exact backward sampling: O(N M) a step (the reference)."""
     rng = _rng(seed)
-    T = len(history)
-    X = np.empty((T, M, history.particles[0].shape[1]))
-    b = _draw(_normalised(history.logw[-1]), M, rng)
-    X[-1] = history.particles[-1][b]
-    for t in range(T - 2, -1, -1):
+    X, _ = _last_step(history, M, rng)
+    for t in range(len(history) - 2, -1, -1):
         p, lw = history.particles[t], history.logw[t]
         lk = lw[None, :] + log_transition(t, p[None, :, :], X[t + 1][:, None, :])  # (M, N)
         lk -= lk.max(axis=1, keepdims=True)
@@ -110,11 +116,8 @@ def ffbs_mcmc(history: History, log_transition: Callable, M: int, seed=None, *, 
     if M > len(history.logw[-1]):
         raise ValueError(f"the MCMC kernel starts from the genealogy: M must be <= N = {len(history.logw[-1])}")
     rng = _rng(seed)
-    T = len(history)
-    X = np.empty((T, M, history.particles[0].shape[1]))
-    idx = _draw(_normalised(history.logw[-1]), M, rng)
-    X[-1] = history.particles[-1][idx]
-    for t in range(T - 2, -1, -1):
+    X, idx = _last_step(history, M, rng)
+    for t in range(len(history) - 2, -1, -1):
         p, W = history.particles[t], _normalised(history.logw[t])
         nxt = X[t + 1]
         b = history.ancestors[t + 1][idx]  # the parent of each trajectory's particle

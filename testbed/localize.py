@@ -15,7 +15,8 @@ from pathlib import Path
 
 import sim  # noqa: F401  (registers the environments)
 from estimation.maze_compare import (DETERMINISTIC, METHODS, SENSOR_MODELS, MazeSetup, compare_localizers,
-                                     markdown_table, write_table)
+                                     markdown_table)
+from estimation.compare import write_rows
 from estimation.mcl import KLD, Recovery
 from estimation.record import log_localization
 from sim.recording import Recorder, claim_path
@@ -120,8 +121,8 @@ def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, me
         recorder.progress["recorded_seeds"] = log_localization(recorder, result, setup, record_seeds=cfg.record_seeds,
                                                                clouds=clouds, summary=rows, keys=DETERMINISTIC)
         log_report(recorder, markdown_table(rows))
-    write_table(rows, rrd.with_suffix(".csv"))
-    write_table(rows, rrd.with_suffix(".json"))
+    write_rows(rows, rrd.with_suffix(".csv"))
+    write_rows(rows, rrd.with_suffix(".json"))
     return result, rows, rrd
 
 

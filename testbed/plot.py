@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from estimation.record import read_cloud, read_estimates, read_identification, read_localization, recorded_runs
+from estimation.record import read_cloud, read_estimates, read_map, read_identification, read_localization, recorded_runs
 from learning.record import read_learning
 
 
@@ -102,18 +102,13 @@ def _localize(plt, rec):
            title=f"seed {seed}: distance from the truth")
     ax.legend(fontsize=8)
     if has_cloud:
-        height = float(np.ravel(rec.static("/localize/map/height")["Scalars:scalars"][0].as_py())[0])
-        boxes = rec.static("/localize/map")
-        centres = np.array(boxes["Boxes2D:centers"][0].as_py())
-        half = float(np.array(boxes["Boxes2D:half_sizes"][0].as_py())[0][0])
-        cols, rows = int(round(centres[:, 0].max() / half + 1)) // 2, int(round(height / (2 * half)))
-        occupied = np.zeros((rows, cols))
-        occupied[(centres[:, 1] / (2 * half)).astype(int), (centres[:, 0] / (2 * half)).astype(int)] = 1
+        occupied, cell = read_map(rec)
+        rows, cols = occupied.shape
         T = len(truth)
         for k, step in enumerate(sorted({0, 1, min(2, T - 1), min(5, T - 1)})):
             a = fig.add_subplot(grid[k // 2, 2 + k % 2])
             poses, weights = read_cloud(rec, seed, step)
-            a.imshow(occupied, cmap="Greys", vmin=0, vmax=1.6, extent=(0, cols * 2 * half, 0, height))
+            a.imshow(occupied, cmap="Greys", vmin=0, vmax=1.6, extent=(0, cols * cell, 0, rows * cell))
             order = np.argsort(weights)
             shade = 0.45 + 0.55 * weights[order] / max(weights.max(), 1e-300)
             a.scatter(poses[order, 0], poses[order, 1], s=2, color=plt.cm.Reds(shade), lw=0)

@@ -248,10 +248,7 @@ def check_cells(spec: Spec, todo: list[Cell]) -> None:
         if key in seen:
             continue
         seen.add(key)
-        try:
-            from_dict(cls, cell_config(spec, cell), f"{spec.source}: cell {cell.params}")
-        except ConfigError as exc:
-            raise ConfigError(str(exc)) from None
+        from_dict(cls, cell_config(spec, cell), f"{spec.source}: cell {cell.params}")
 
 
 # -- one cell ------------------------------------------------------------------------------------

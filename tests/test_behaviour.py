@@ -11,7 +11,7 @@ from gymnasium import spaces
 import sim  # noqa: F401
 from estimation import ParticleFilter
 from estimation.hmm import baum_welch, forward, forward_backward
-from learning import (DoubleQLearning, EpsilonGreedy, ExpectedSARSA, Greedy, MonteCarloControl, QLearning, SARSA,
+from learning import (DoubleQLearning, EpsilonGreedy, ExpectedSARSA, Greedy, MonteCarloControl, QLearning,
                       train)
 
 

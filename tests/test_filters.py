@@ -8,7 +8,7 @@ import pytest
 
 from estimation.cart import CartProblem, SCENARIOS
 from estimation.compare import make_filter, run_filter
-from estimation.filters import Filter, innovation_stats, kalman
+from estimation.filters import Filter, innovation_stats
 from estimation.sysid import kalman_loglik
 
 
@@ -70,8 +70,9 @@ def test_a_cart_problem_is_frozen_and_varied_by_replace(gaussian):
     problem, _ = gaussian
     with pytest.raises(dataclasses.FrozenInstanceError):
         problem.Q = np.eye(2)
+    before = problem.Q.copy()
     wider = dataclasses.replace(problem, Q=4 * problem.Q)
-    assert wider.Q[0, 0] == 4 * problem.Q[0, 0] and problem.Q[0, 0] == wider.Q[0, 0] / 4
+    assert np.array_equal(wider.Q, 4 * before) and np.array_equal(problem.Q, before)  # the original is untouched
     assert wider.assumed is problem.assumed and wider.scenario is problem.scenario
 
 

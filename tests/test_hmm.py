@@ -54,13 +54,17 @@ def test_equal_to_brute_force(K, M, T, seed, varying):
         np.testing.assert_allclose(alpha[t], a_t[-1], atol=1e-12)
 
 
+def _random_case(seed: int, max_states: int, max_steps: int):
+    """A model of random size, time-varying A for odd seeds; the Generator goes on to draw obs."""
+    rng = np.random.default_rng(seed)
+    K, M, T = int(rng.integers(2, max_states)), int(rng.integers(2, 6)), int(rng.integers(2, max_steps))
+    return (rng, M, T, *random_hmm(K, M, seed, T if seed % 2 == 1 else None))
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_viterbi_equals_the_numpy_one_bit_for_bit(seed):
     from estimation import hmm
-    rng = np.random.default_rng(seed)
-    K, M, T = int(rng.integers(2, 9)), int(rng.integers(2, 6)), int(rng.integers(2, 300))
-    varying = seed % 2 == 1
-    pi, A, B = random_hmm(K, M, seed, T if varying else None)
+    rng, M, T, pi, A, B = _random_case(seed, 9, 300)
     if seed >= 4:  # zeros: -inf in log space, and exact ties between paths
         A = np.where(A < 0.15, 0.0, A)
         A[..., 0] += 1e-3
@@ -80,10 +84,7 @@ def test_compiled_viterbi_equals_the_numpy_one_bit_for_bit(seed):
 @pytest.mark.parametrize("seed", range(6))
 def test_compiled_forward_and_backward_equal_the_numpy_ones(seed):
     from estimation import hmm
-    rng = np.random.default_rng(seed)
-    K, M, T = int(rng.integers(2, 12)), int(rng.integers(2, 6)), int(rng.integers(2, 400))
-    varying = seed % 2 == 1
-    pi, A, B = random_hmm(K, M, seed, T if varying else None)
+    rng, M, T, pi, A, B = _random_case(seed, 12, 400)
     if seed >= 4:  # peaked emissions: rows that would underflow without rescaling
         B = B ** 6 + 1e-30
         B /= B.sum(axis=1, keepdims=True)

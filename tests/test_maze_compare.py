@@ -116,12 +116,13 @@ def test_global_mcl_beats_the_hmm_on_the_same_walks(labyrinth):
     assert hmm["converge_median"] > mcl["converge_median"] + 3, (hmm, mcl)
 
 
-def test_the_recorded_cloud_reads_back(tmp_path):
-    from estimation.record import read_cloud, read_localization
+@pytest.mark.parametrize("layout", ["grid3x3", "labyrinth"])  # no inner walls, and many
+def test_the_recorded_cloud_reads_back(tmp_path, layout):
+    from estimation.record import read_cloud, read_localization, read_map
     from sim.recording import read_recording
     from testbed import localize
 
-    cfg = localize.LocalizeConfig(layout="grid3x3", steps=4, seeds=1, particles="200", methods=["mcl", "hmm"])
+    cfg = localize.LocalizeConfig(layout=layout, steps=4, seeds=1, particles="200", methods=["mcl", "hmm"])
     result, rows, rrd = localize.run(cfg, out=tmp_path, stem="loc")
     rec = read_recording(rrd)
     loc = read_localization(rec)
@@ -138,6 +139,8 @@ def test_the_recorded_cloud_reads_back(tmp_path):
     assert np.abs(np.angle(np.exp(1j * (poses[:, 2] - kept[4][0][:, 2])))).max() < 1e-5
     assert weights == pytest.approx(kept[4][1], rel=1e-5)
     assert rrd.with_suffix(".csv").read_text().startswith("method,")
+    occupied, cell = read_map(rec)
+    assert cell == 1.0 and occupied.tolist() == [[ch == "#" for ch in row] for row in sim.load_layout(layout).grid]
 
 
 def test_kld_keeps_enough_particles_for_every_bin_it_kept(labyrinth):

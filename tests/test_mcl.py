@@ -9,7 +9,7 @@ import pytest
 import sim  # noqa: F401
 from estimation.mcl import MCL, MotionModel, sample_motion
 from estimation.range_models import BeamModel, RangeTable, WallMap
-from sim.layouts import EAST, NORTH, WEST
+from sim.layouts import EAST, NORTH
 from sim.range_noise import BeamNoise
 
 EXACT = MotionModel(turn_free_sd=0, turn_blocked_sd=0, alpha1=0, alpha2=0, alpha3=0, alpha4=0, position_sd=0,
@@ -145,3 +145,13 @@ def test_kld_keeps_an_unbiased_share_of_each_hypothesis(walls):
     mcl.predict(0)  # stay: the candidates are the resampled set itself, in random order
     share = np.mean(mcl.pf.particles[:, 0] > 5.0)
     assert 600 <= mcl.n < 10_000 and 0.4 < share < 0.6
+
+
+def test_the_estimates_covariance_is_its_clusters_spread(walls):
+    near = np.array([[5.4, 5.5, 0.0], [5.6, 5.5, 0.0], [5.5, 5.3, 0.0], [5.5, 5.7, 0.0]])
+    far = np.tile([1.5, 1.5, 0.0], (2, 1))  # another, lighter hypothesis: not in the spread
+    mcl = MCL(walls, n=6, slip=0.2, init=np.vstack([near, far]), seed=0)
+    pose, cov = mcl.estimate()
+    assert pose[:2] == pytest.approx([5.5, 5.5])
+    assert cov == pytest.approx(np.diag([0.005, 0.02]))
+    assert mcl.cov == pytest.approx(cov) and mcl.pose == pytest.approx(pose)

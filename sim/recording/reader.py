@@ -146,15 +146,22 @@ class Recording:
         quat = numeric_rows(t.column("Transform3D:quaternion")).astype(np.float64)
         return _index(t.column(tl)), trans, quat
 
-    def tensor(self, entity: str) -> np.ndarray:
-        """The last ``Tensor`` logged on ``entity`` (static, or latest in time) as a numpy array."""
-        col = self.static(entity).get("Tensor:data")
+    def tensor(self, entity: str, at: int | None = None) -> np.ndarray:
+        """The ``Tensor`` logged on ``entity`` as a numpy array: the static or latest one, or (``at``)
+        the one logged at that index of the entity's timeline."""
+        col = self.static(entity).get("Tensor:data") if at is None else None
+        row = None
         if col is None:
             t = self.table(entity)
             if t is None or "Tensor:data" not in t.column_names:
                 raise KeyError(f"{_key(entity)}: no Tensor in {self.path}")
             col = t.column("Tensor:data")
-        tensor = col[len(col) - 1].values[0]  # the last row's (only) tensor: shape, names, buffer
+            if at is not None:
+                hits = np.nonzero(_index(t.column(self.timeline_of(entity))) == at)[0]
+                if not len(hits):
+                    raise KeyError(f"{_key(entity)}: no Tensor at {self.timeline_of(entity)} {at} in {self.path}")
+                row = int(hits[0])
+        tensor = col[len(col) - 1 if row is None else row].values[0]  # the row's (only) tensor: shape, names, buffer
         buf = tensor["buffer"]  # a union over element types; its child holds the numbers, typed
         values = buf.value.values.to_numpy(zero_copy_only=False)
         return values.reshape(tensor["shape"].as_py())

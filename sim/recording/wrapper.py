@@ -32,7 +32,7 @@ import numpy as np
 import rerun as rr
 
 from .diff import Difference, first_difference
-from .scene import _xyzw, body_entity, log_world
+from .scene import body_entity, log_world
 from .writer import Recorder
 
 ENV, ACTIONS, REWARD, RETURN = "meta/env", "actions", "metrics/reward", "metrics/return"
