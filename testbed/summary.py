@@ -30,12 +30,17 @@ def status_line(rec: Recording) -> str:
     else:
         text = s.get("status", "?")
     if rec.truncated:
-        text += f"; truncated: {rec.chunks} chunks read, last step {rec.steps() - 1}"
+        text += (" (the run finished; the file was cut afterwards)" if text == "complete" else "") + \
+            f"; truncated: {rec.chunks} chunks read, last step {rec.steps() - 1}"
     return text
 
 
 def summarise(rec: Recording) -> str:
-    lines = [f"recording {rec.path}" + ("" if rec.complete else "  (no footer: the file was not closed)")]
+    if rec.truncated:
+        state = f"  (truncated: {rec.damage})"
+    else:
+        state = "" if rec.complete else "  (no footer: the writer did not close the file)"
+    lines = [f"recording {rec.path}{state}"]
     m = rec.metadata
     for key in ("recording_id", "command", "git_commit"):
         if m.get(key):

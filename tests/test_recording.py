@@ -166,23 +166,72 @@ def test_garbage_and_missing_files(tmp_path):
         read_recording(empty)
 
 
+def _boundaries(data: bytes) -> list[int]:
+    """The byte offsets where each message of an .rrd starts, walked by hand from its headers."""
+    import struct
+    off, out = 12, []
+    while off < len(data):
+        out.append(off)
+        kind, length = struct.unpack_from("<QQ", data, off)
+        off += 16 + length
+        if kind == 0:
+            break
+    return out
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.5, 0.8, 0.97])
 def test_truncated_file_is_read_up_to_the_damage(maze_rrd, tmp_path, fraction):
     path, logged = maze_rrd
     full = read_recording(path)
     data = path.read_bytes()
+    starts = _boundaries(data)
     cut = tmp_path / "cut.rrd"
-    cut.write_bytes(data[: int(len(data) * fraction)])
+    n = int(len(data) * fraction)
+    cut.write_bytes(data[:n])
     rec = read_recording(cut)
     assert not rec.complete and 0 < rec.chunks <= full.chunks
     if fraction <= 0.5:
         assert rec.chunks < full.chunks
-    if rec.truncated:  # else the cut fell between two messages: a file without its footer
-        assert "ends inside a message" in rec.damage
+    # the verdict is the reader's own, from the framing: truncated unless the cut falls on a boundary
+    assert rec.truncated == (n not in starts)
+    assert ("ends inside a message" in rec.damage) if n < starts[-1] and rec.truncated else True
     assert diff(rec, full, prefix=True, ignore=("/meta/status",)) == []  # what is there is the run's beginning
     if "/actions" in rec.entities:
         steps, actions = rec.series("/actions")
         assert np.array_equal(actions[:, 0], logged["actions"][: len(steps)])
+
+
+def test_every_kind_of_cut_is_named_and_nothing_raw_reaches_stderr(maze_rrd, tmp_path):
+    """Cut on a message boundary: no footer, not truncated. Inside a header, a message, the footer or
+    its trailer (the last byte gone): truncated, every whole message read, and rerun's own warning
+    about the incomplete message never printed (it is the reader that decides)."""
+    path, _ = maze_rrd
+    data = path.read_bytes()
+    starts = _boundaries(data)
+    end_msg = starts[-1]  # the end-of-stream message, whose payload is the footer
+    full = read_recording(path)
+    mid = starts[len(starts) // 2]
+    cases = {mid: None, mid + 5: "inside a message header", mid + 40: "inside a message",
+             end_msg + 100: "inside its footer", len(data) - 1: "inside its footer",
+             len(data) - 32: "inside its footer"}
+    code = "import sys; from sim.recording import read_recording as r; x = r(sys.argv[1]); print(x.truncated, x.damage)"
+    for n, damage in cases.items():
+        cut = tmp_path / f"cut{n}.rrd"
+        cut.write_bytes(data[:n])
+        rec = read_recording(cut)
+        assert not rec.complete and rec.truncated == (damage is not None), n
+        assert damage is None or damage in rec.damage
+        if n > end_msg:  # every data message is there
+            assert rec.chunks == full.chunks and diff(rec, full) == []
+    # in a fresh process, so rerun's logger is not already set up: stderr stays empty
+    out = subprocess.run([sys.executable, "-c", code, str(tmp_path / f"cut{mid + 40}.rrd")],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0 and out.stdout.startswith("True") and out.stderr == "", out.stderr
+    with pytest.raises(RecordingError, match="holds no data"):
+        (tmp_path / "head.rrd").write_bytes(data[:12])
+        read_recording(tmp_path / "head.rrd")
+    with pytest.raises(RecordingError, match="a folder"):
+        read_recording(tmp_path)
 
 
 def test_killed_writer_leaves_a_readable_file(tmp_path):

@@ -19,7 +19,8 @@ writer, a full disk) is read up to the damage: :attr:`Recording.truncated` says 
 from __future__ import annotations
 
 import json
-import re
+import os
+import struct
 import tempfile
 import warnings
 from dataclasses import dataclass, field
@@ -34,7 +35,6 @@ from .writer import META_JSON, META_STATUS
 
 #: Each message in an ``.rrd`` stream is a 16-byte header (kind, length) and a payload.
 MESSAGE_HEADER = 16
-_CUT = re.compile(r"start (\d+), length (\d+)\) exceeds file size")
 
 
 class RecordingError(ValueError):
@@ -259,9 +259,88 @@ def _rows(col) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class Framing:
+    """What the ``.rrd`` framing says of a file, read from its headers alone.
+
+    A file is a stream header (``RRF`` magic, 12 bytes), then messages of a 16-byte header
+    (kind, payload length; little-endian u64) and a payload. The writer ends a stream with an
+    end message (kind 0) whose payload is the footer, then a 32-byte trailer ending in
+    ``RRF2FOOT`` and a u32. ``good`` is the byte after the last whole data message."""
+
+    size: int
+    good: int  # bytes that hold whole messages (and, when complete, the footer too)
+    complete: bool  # the end message and its trailer are there
+    damage: str | None  # where the file ends inside something, or None
+
+
+_MAGIC = b"RRF"
+_STREAM_HEADER = 12
+_TRAILER = 32
+_TRAILER_MAGIC = b"RRF2FOOT"
+
+
+def scan(path: Path) -> Framing | None:
+    """The framing of ``path`` (see :class:`Framing`); None when it does not start as an ``.rrd``
+    stream, which rerun then reports in its own words. Every rerun version this project allows
+    writes this framing; deciding truncation here keeps the verdict the same whichever of them
+    is installed (0.41 refuses a file cut inside a message, 0.46 reads it with a warning)."""
+    size = path.stat().st_size
+    with open(path, "rb") as f:
+        if f.read(3) != _MAGIC:
+            return None
+        if size < _STREAM_HEADER:
+            return Framing(size, 0, False, f"the file ends inside its header (byte {size} of {_STREAM_HEADER})")
+        off = _STREAM_HEADER
+        while off < size:
+            f.seek(off)
+            head = f.read(MESSAGE_HEADER)
+            if len(head) < MESSAGE_HEADER:
+                return Framing(size, off, False, f"the file ends inside a message header (byte {size})")
+            kind, length = struct.unpack("<QQ", head)
+            end = off + MESSAGE_HEADER + length
+            if kind != 0:  # a data message
+                if end > size:
+                    return Framing(size, off, False, f"the file ends inside a message (byte {size} of {end})")
+                off = end
+                continue
+            # the end of a stream: its payload is the footer, then (rerun >= 0.41) the trailer
+            f.seek(end)
+            trailer = f.read(_TRAILER)
+            nxt = end + _TRAILER if len(trailer) == _TRAILER and trailer[20:28] == _TRAILER_MAGIC else end
+            if nxt == end and length and (end + _TRAILER > size or end > size):  # a footer needs its trailer
+                return Framing(size, off, False, f"the file ends inside its footer (byte {size} of "
+                                                 f"{end + _TRAILER}); every data message is there")
+            if nxt == size:
+                return Framing(size, size, True, None)
+            f.seek(nxt)
+            if f.read(3) != _MAGIC:
+                return Framing(size, off, False, f"unexpected bytes after the footer (bytes {nxt} to {size})")
+            off = nxt + _STREAM_HEADER  # another stream follows (files concatenated)
+        # the last whole message ends the file, with no end of stream: a writer that was killed
+        return Framing(size, off, False, None)
+
+
+def _copy_prefix(src: Path, dst: Path, n: int) -> None:
+    with open(src, "rb") as a, open(dst, "wb") as b:
+        while n > 0:
+            buf = a.read(min(n, 1 << 22))
+            if not buf:
+                break
+            b.write(buf)
+            n -= len(buf)
+
+
+def _quiet_rerun() -> None:
+    """rerun's Rust side logs to stderr (``WARN re_log_encoding …``); the testbed says what matters
+    in its own words, so only rerun's errors may pass."""
+    os.environ.setdefault("RUST_LOG", "error")
+
+
 def _load(path: Path) -> tuple[list, bool]:
-    """The chunks of ``path`` as (entity, is_static, timelines, record batch), and whether the footer
-    was there. ``RuntimeError`` from rerun passes through."""
+    """The chunks of ``path`` as (entity, is_static, timelines, record batch), and whether rerun
+    found its footer. ``RuntimeError`` from rerun passes through."""
+    _quiet_rerun()
     from rerun.chunk import RrdReader
     with warnings.catch_warnings(record=True) as caught:  # rerun warns when the footer is missing
         warnings.simplefilter("always")
@@ -270,36 +349,43 @@ def _load(path: Path) -> tuple[list, bool]:
     return chunks, not any("footer" in str(w.message) for w in caught)
 
 
+def _not_readable(path: Path, exc: Exception) -> RecordingError:
+    message = str(exc)
+    first = message.splitlines()[0] if message else type(exc).__name__
+    return RecordingError(f"{path}: not a readable rerun recording: "
+                          f"{first.replace(f'Failed to read RRD file at {path}: ', '')}")
+
+
 def read_recording(path: str | Path) -> Recording:
     """Open a ``.rrd`` file (see the module docstring); ``RecordingError`` with one line if it cannot."""
     path = Path(path)
+    if path.is_dir():
+        raise RecordingError(f"{path}: a folder, not a recording")
     if not path.is_file():
         raise RecordingError(f"{path}: no such recording")
-    truncated, damage = False, None
     try:
-        chunks, complete = _load(path)
-    except (RuntimeError, ValueError, OSError) as exc:
-        message = str(exc)
-        cut = _CUT.search(message)
-        if cut is None:
-            first = message.splitlines()[0] if message else type(exc).__name__
-            raise RecordingError(f"{path}: not a readable rerun recording: "
-                                 f"{first.replace(f'Failed to read RRD file at {path}: ', '')}") from None
-        # rerun 0.41 refuses a whole file whose last message is cut short; the bytes before that
-        # message's header are a well-formed stream, so read a copy cut there.
-        end = max(int(cut.group(1)) - MESSAGE_HEADER, 0)
-        size = path.stat().st_size
-        with tempfile.TemporaryDirectory() as tmp:
-            part = Path(tmp) / path.name
-            with open(path, "rb") as src, open(part, "wb") as dst:
-                dst.write(src.read(end))
-            try:
+        framing = scan(path)
+    except OSError as exc:
+        raise RecordingError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    damage = framing.damage if framing is not None else None
+    truncated = damage is not None
+    if framing is not None and framing.good <= _STREAM_HEADER:
+        raise RecordingError(f"{path}: the recording holds no data" + (f" ({damage})" if damage else ""))
+    try:
+        if not truncated:
+            chunks, complete = _load(path)
+        else:  # read only the whole messages: a well-formed stream with no footer
+            with tempfile.TemporaryDirectory() as tmp:
+                part = Path(tmp) / path.name
+                _copy_prefix(path, part, framing.good)
                 chunks, _ = _load(part)
-            except (RuntimeError, ValueError, OSError) as again:
-                raise RecordingError(f"{path}: not a readable rerun recording: truncated at byte {size}, and "
-                                     f"the part before is damaged too ({str(again).splitlines()[0]})") from None
-        complete, truncated = False, True
-        damage = f"the file ends inside a message (byte {size} of {int(cut.group(1)) + int(cut.group(2))})"
+    except (RuntimeError, ValueError, OSError) as exc:
+        if truncated:
+            raise RecordingError(f"{path}: not a readable rerun recording: {damage}, and the part before is "
+                                 f"damaged too ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+        raise _not_readable(path, exc) from None
+    if framing is not None:
+        complete = framing.complete
     chunks = [c for c in chunks if not c[0].startswith("/__")]  # rerun's own properties
     if not chunks:
         raise RecordingError(f"{path}: the recording holds no data" + (f" ({damage})" if damage else ""))
