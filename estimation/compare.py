@@ -203,6 +203,14 @@ class CompareResult:
     traces: list[FilterTrace]
     runs: dict  # scenario name -> list[CartRun]
 
+    def summary(self) -> list[dict]:
+        """One row per (scenario, filter, N) over the seeds its traces cover, in the order they ran."""
+        groups: dict[tuple, list[FilterTrace]] = {}
+        for t in self.traces:
+            groups.setdefault((t.scenario, t.filter, t.particles), []).append(t)
+        order = {sc: i for i, sc in enumerate(self.runs)}
+        return [summarise(g) for _, g in sorted(groups.items(), key=lambda kv: order.get(kv[0][0], 0))]
+
     def write(self, path: str | Path) -> Path:
         """The table as CSV (``.csv``) or JSON (``.json``)."""
         return write_rows(self.rows, path)
@@ -227,9 +235,13 @@ def write_rows(rows: list[dict], path: str | Path) -> Path:
 def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismatch"),
             filters: Iterable[str] = FILTERS, *, particles: Sequence[int] = (1000,),
             seeds: Iterable[int] = range(10), steps: int | None = None, keep_clouds: int = 0,
-            progress: bool = False, smoothing: bool = False, **pf_kwargs) -> CompareResult:
+            progress: bool = False, smoothing: bool = False, on_run=None, **pf_kwargs) -> CompareResult:
     """Run every applicable (scenario, filter, N) on every seed; rows aggregate over seeds. With
-    ``smoothing``, rows where a smoother applies get ``smoothed_rmse`` (see :func:`smooth`)."""
+    ``smoothing``, rows where a smoother applies get ``smoothed_rmse`` (see :func:`smooth`).
+
+    Runs go scenario by scenario, seed by seed, every filter on a seed before the next seed;
+    ``on_run(run, traces, result)`` is called when a seed is done, with its traces and the result
+    so far (:meth:`CompareResult.rows` over the finished seeds)."""
     seeds = list(seeds)
     filters = list(filters)
     for f in filters:
@@ -238,29 +250,32 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
     for n in particles:
         if int(n) < 1:
             raise ValueError(f"particle counts must be >= 1, got {n}")
-    jobs = []
+    jobs: dict[str, list] = {}
     problems = {}
     for name in scenarios:
         sc = get_scenario(name)
         if steps is not None:
             sc = dataclasses.replace(sc, steps=int(steps))
         problems[sc.name] = CartProblem(sc)
-        for f in filters:
-            if applicable(f, sc):
-                for n in (particles if f in PARTICLE_FILTERS else [None]):
-                    jobs.append((sc.name, f, n))
-    runs = {name: prob.simulate(seeds) for name, prob in problems.items()}
-    rows, traces = [], []
-    with tqdm(total=len(jobs) * len(seeds), unit="run", leave=False, disable=not progress) as bar:
-        for sc_name, f, n in jobs:
-            group = []
-            for run in runs[sc_name]:
-                group.append(run_filter(f, problems[sc_name], run, n or 0, keep_clouds=keep_clouds,
-                                        smoothing=smoothing, **pf_kwargs))
-                bar.update(1)
-            rows.append(summarise(group))
-            traces += group
-    return CompareResult(rows, traces, runs)
+        jobs[sc.name] = [(f, n) for f in filters if applicable(f, sc)
+                         for n in (particles if f in PARTICLE_FILTERS else [None])]
+    result = CompareResult([], [], {})
+    with tqdm(total=sum(map(len, jobs.values())) * len(seeds), unit="run", leave=False,
+              disable=not progress) as bar:
+        for sc_name, problem in problems.items():
+            result.runs[sc_name] = []
+            for run in problem.simulate(seeds):
+                traces = []
+                for f, n in jobs[sc_name]:
+                    traces.append(run_filter(f, problem, run, n or 0, keep_clouds=keep_clouds,
+                                             smoothing=smoothing, **pf_kwargs))
+                    bar.update(1)
+                result.runs[sc_name].append(run)
+                result.traces += traces
+                if on_run is not None:
+                    on_run(run, traces, result)
+    result.rows = result.summary()
+    return result
 
 
 def markdown_table(rows: list[dict]) -> str:

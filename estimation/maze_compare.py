@@ -329,8 +329,15 @@ class LocalizeResult:
     global_: bool
 
     def rows(self) -> list[dict]:
-        """One row per method (see :func:`summarise`)."""
+        """One row per method (see :func:`summarise`); none before the first walk is done."""
+        if not self.walks:
+            return []
         return [summarise(m, self.walks, self.tracks[m], self.scores[m], global_=self.global_) for m in self.tracks]
+
+    def head(self, k: int) -> "LocalizeResult":
+        """The first ``k`` walks alone (what an interrupted comparison finished)."""
+        return LocalizeResult(self.layout, self.seeds[:k], self.walks[:k], {m: t[:k] for m, t in self.tracks.items()},
+                              {m: s[:k] for m, s in self.scores.items()}, self.global_)
 
 
 def _ci95(values: np.ndarray) -> float:
@@ -369,10 +376,12 @@ DETERMINISTIC = ("success", "converge_median", "rmse", "rmse_ci", "heading_deg",
 def compare_localizers(setup: MazeSetup, methods, seeds, *, steps: int, global_: bool, kidnap: int | None,
                        particles: int | None, kld: KLD | None, recovery: Recovery | None, sensor: str,
                        flip: float, both: bool = False, callback: Callable[[str, int, int, object], None] | None = None,
+                       on_walk: Callable[[int, LocalizeResult], None] | None = None,
                        progress: bool = False) -> LocalizeResult:
     """Every method on the same seeded walks. ``mcl`` runs with ``recovery`` (None: without); with
     ``both``, ``mcl`` runs without it and ``mcl+recovery`` with it, side by side (the kidnap's table).
-    ``callback(method, seed, t, state)`` sees each MCL step (state: the :class:`MCL`)."""
+    ``callback(method, seed, t, state)`` sees each MCL step (state: the :class:`MCL`);
+    ``on_walk(i, result)`` is called when walk ``i`` is done by every method, with the result so far."""
     from tqdm import tqdm
 
     seeds = list(seeds)
@@ -382,7 +391,8 @@ def compare_localizers(setup: MazeSetup, methods, seeds, *, steps: int, global_:
     tracks = {m: [] for m in names}
     scores = {m: [] for m in names}
     walks = []
-    for seed in tqdm(seeds, unit="seed", leave=False, disable=not progress):
+    result = LocalizeResult(setup.layout, seeds, walks, tracks, scores, global_)
+    for i, seed in enumerate(tqdm(seeds, unit="seed", leave=False, disable=not progress)):
         w = walk(setup, steps=steps, seed=seed, kidnap=kidnap)
         walks.append(w)
         for m in names:
@@ -401,7 +411,9 @@ def compare_localizers(setup: MazeSetup, methods, seeds, *, steps: int, global_:
                 raise ValueError(f"method must be one of {', '.join(METHODS)}, got {m!r}")
             tracks[m].append(tr)
             scores[m].append(score(w, tr))
-    return LocalizeResult(setup.layout, seeds, walks, tracks, scores, global_)
+        if on_walk is not None:
+            on_walk(i, result.head(i + 1))
+    return result
 
 
 def markdown_table(rows: list[dict]) -> str:

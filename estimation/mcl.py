@@ -159,6 +159,13 @@ class Recovery:
                              f"{self.alpha_fast}")
 
 
+def _average(log_w: float, alpha: float, ll: float) -> float:
+    """log of the running average w ← w + α (exp(ll) − w), on the log scale; α = 1 keeps the last."""
+    if alpha >= 1.0:
+        return ll
+    return float(np.logaddexp(math.log1p(-alpha) + log_w, math.log(alpha) + ll))
+
+
 class MCL:
     """Monte Carlo localisation (see the module docstring); ``init`` poses, or global when None."""
 
@@ -234,8 +241,8 @@ class MCL:
         if self.log_w_slow is None:
             self.log_w_slow = self.log_w_fast = ll
         else:
-            self.log_w_slow = float(np.logaddexp(math.log1p(-r.alpha_slow) + self.log_w_slow, math.log(r.alpha_slow) + ll))
-            self.log_w_fast = float(np.logaddexp(math.log1p(-r.alpha_fast) + self.log_w_fast, math.log(r.alpha_fast) + ll))
+            self.log_w_slow = _average(self.log_w_slow, r.alpha_slow, ll)
+            self.log_w_fast = _average(self.log_w_fast, r.alpha_fast, ll)
         p = max(0.0, 1.0 - math.exp(self.log_w_fast - self.log_w_slow))
         if p <= 0.0:
             return

@@ -56,16 +56,21 @@ def target_acceptance(d: int) -> float:
 def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_samples: int, *,
                         proposal_scale: float | np.ndarray = 1.0, adapt: bool = False, burn_in: int = 0,
                         proposal: tuple[Callable, Callable] | None = None,
-                        seed: int | np.random.Generator | None = None, progress: bool = False) -> MCMCResult:
+                        seed: int | np.random.Generator | None = None, progress: bool = False,
+                        on_chunk: Callable[[int, np.ndarray], None] | None = None, chunk: int = 100) -> MCMCResult:
     """``n_samples`` kept draws after ``burn_in`` (see the module docstring).
 
     A log-density of NaN or +inf at a proposed point is a bug in the model, not a rejection:
     it raises ``ValueError`` naming the iteration and the point (−inf rejects as usual).
-    ``progress`` shows a tqdm bar."""
+    ``progress`` shows a tqdm bar. ``on_chunk(start, samples)`` is given each ``chunk`` kept
+    samples as they are drawn (the last block may be shorter), so that a caller can keep them
+    before the chain ends."""
     x = np.atleast_1d(np.asarray(x0, dtype=np.float64)).copy()
     d = x.size
     if n_samples < 1 or burn_in < 0:
         raise ValueError(f"n_samples must be >= 1 and burn_in >= 0, got {n_samples} and {burn_in}")
+    if chunk < 1:
+        raise ValueError(f"chunk must be >= 1, got {chunk}")
     scale = np.broadcast_to(np.asarray(proposal_scale, dtype=np.float64), (d,)).copy()
     if not np.all(scale > 0) or not np.all(np.isfinite(scale)):
         raise ValueError(f"proposal_scale must be > 0, got {proposal_scale!r}")
@@ -106,6 +111,9 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
             k = i - burn_in
             out[k], lps[k] = x, lp
             accepted += accept
+            if on_chunk is not None and ((k + 1) % chunk == 0 or k + 1 == n_samples):
+                start = k + 1 - ((k % chunk) + 1)
+                on_chunk(start, out[start:k + 1].copy())
     bar.close()
     return MCMCResult(out, accepted / n_samples, float(math.exp(log_s) * scale.mean()), lps)
 

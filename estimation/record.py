@@ -63,50 +63,61 @@ def log_cart_run(recorder: Recorder, base: str, run) -> None:
 
 
 def log_comparison(recorder: Recorder, result: CompareResult, *, record_seeds: int | None = None) -> list[int]:
-    """Every scenario's first ``record_seeds`` seeds (all when None): truth, readings, estimates.
-    Returns the seeds recorded."""
-    import mujoco
-
-    from .cart import CartProblem
-    shown = {}
+    """Every scenario's first ``record_seeds`` seeds (all when None): truth, readings, estimates, then
+    the table's rows. Returns the seeds recorded. (:func:`log_compared_run` logs one seed as it is
+    done; :func:`log_comparison_rows` the rows.)"""
+    by_run: dict[tuple, list] = {}
+    for tr in result.traces:
+        by_run.setdefault((tr.scenario, tr.seed), []).append(tr)
+    shown = []
     for scenario, runs in result.runs.items():
-        for run in runs[:record_seeds]:
-            shown[scenario, run.seed] = run
-            log_cart_run(recorder, f"{ESTIMATION}/{scenario}/seed{run.seed}", run)
-    first_seed = {}
-    for scenario, seed in shown:
-        first_seed.setdefault(scenario, seed)
-    if shown:  # the true cart on its rail, for the first run shown
-        (scenario, _), run = next(iter(shown.items()))
-        model = CartProblem(scenario).model
+        for i, run in enumerate(runs[:record_seeds]):
+            log_compared_run(recorder, run, by_run.get((scenario, run.seed), []), first=i == 0, world=not shown)
+            shown.append(run.seed)
+    log_comparison_rows(recorder, result.rows)
+    return sorted(set(shown))
+
+
+def log_compared_run(recorder: Recorder, run, traces: list, *, first: bool, world: bool) -> None:
+    """One cart run of a comparison, every filter on it: its truth, readings and controls, each
+    filter's estimate band (and smoothed track), the particle clouds when ``first`` (the
+    scenario's first seed), and with ``world`` the cart's model and its true pose along the run."""
+    base = f"{ESTIMATION}/{run.scenario.name}/seed{run.seed}"
+    log_cart_run(recorder, base, run)
+    if world:  # the true cart on its rail, for the first run shown
+        import mujoco
+
+        from .cart import CartProblem
+        model = CartProblem(run.scenario.name).model
         log_world(recorder, model, mujoco.MjData(model))
         z0 = float(model.body_pos[model.body("cart").id][2])
         T = len(run.truth)
         recorder.poses(CART_POSE, np.column_stack([run.truth[:, 0], np.zeros(T), np.full(T, z0)]),
                        np.tile([0.0, 0.0, 0.0, 1.0], (T, 1)), step=np.arange(T), sim_time=run.times)
-    for tr in result.traces:
-        run = shown.get((tr.scenario, tr.seed))
-        if run is None:
-            continue
+    for tr in traces:
         name = filter_label(tr.filter, tr.particles)
-        base = f"{ESTIMATION}/{tr.scenario}/seed{tr.seed}/{name}"
+        fbase = f"{base}/{name}"
         sd = np.sqrt(np.maximum(np.diagonal(tr.P, axis1=1, axis2=2), 0.0))  # (T, 2)
         times = {"step": np.arange(len(tr.x)), "sim_time": run.times}
         for i, label in enumerate(("position", "velocity")):
             band = np.column_stack([tr.x[:, i] - 2 * sd[:, i], tr.x[:, i], tr.x[:, i] + 2 * sd[:, i]])
-            recorder.columns(f"{base}/{label}", band, **times)
+            recorder.columns(f"{fbase}/{label}", band, **times)
         if tr.smoothed is not None:
-            recorder.columns(f"{base}/smoothed", tr.smoothed, **times)
-        if tr.seed == first_seed[tr.scenario]:
+            recorder.columns(f"{fbase}/smoothed", tr.smoothed, **times)
+        if first:
             for k, particles, weights in tr.clouds:
                 recorder.log(f"{PARTICLES}/{tr.scenario}/seed{tr.seed}/{name}",
                              rr.Points2D(particles.copy(), colors=_weight_colors(weights), radii=0.003),
                              step=k, sim_time=float(run.times[k]))
-    for row in result.rows:
+    recorder.flush()
+
+
+def log_comparison_rows(recorder: Recorder, rows: list[dict]) -> None:
+    """``/estimation/summary/<scenario>/<filter>``: :data:`SUMMARY_COLUMNS` of each row, at step 0."""
+    for row in rows:
         name = filter_label(row["filter"], row["particles"])
         recorder.log(f"{SUMMARY}/{row['scenario']}/{name}", rr.Scalars([row[c] for c in SUMMARY_COLUMNS]), step=0)
     recorder.flush()
-    return sorted({seed for _, seed in shown})
 
 
 def recorded_runs(rec) -> dict[str, list[int]]:
@@ -203,85 +214,99 @@ def _arrows(height: float, poses: np.ndarray, length: float) -> dict:
             "vectors": length * np.column_stack([np.cos(poses[:, 2]), -np.sin(poses[:, 2])])}
 
 
-def log_localization(recorder: Recorder, result, setup, *, record_seeds: int | None, clouds: dict,
-                     summary: list[dict], keys=()) -> list[int]:
-    """One maze localisation comparison (:mod:`estimation.maze_compare`).
-
-    Per recorded seed ``S``, on the ``step`` timeline:
-
-    - ``/localize/S/truth``, ``/localize/S/METHOD/pose``: ``[x, y, yaw]`` in world metres (Scalars);
-    - ``/localize/S/mcl/particles``: the cloud as Arrows2D (position and heading, coloured by
-      weight) and ``/localize/S/mcl/weights`` (Tensor), from ``clouds[S]`` = [(poses, weights)];
-    - ``/localize/S/view/...``: the truth, each estimate with its 2σ ellipse, the 8 rays as measured
-      (from the truth) and as expected at the MCL estimate — drawn in the map frame over the
-      static ``/localize/map`` walls;
-    - ``/localize/S/hmm/belief``: the grid HMM's belief image.
-
-    ``/localize/summary/METHOD`` holds the deterministic figures of each row (``keys``)."""
-    from .localize import belief_image
-
-    lay = setup.lay
+def log_map(recorder: Recorder, lay) -> None:
+    """The static ``/localize/map`` walls (Boxes2D in the map frame) and ``/localize/map/size``."""
     s = lay.cell_size
-    height = lay.rows * s
     walls = [(c, r) for r, row in enumerate(lay.grid) for c, ch in enumerate(row) if ch == "#"]
     recorder.static(f"{LOCALIZE}/map", rr.Boxes2D(centers=[((c + 0.5) * s, (r + 0.5) * s) for c, r in walls],
                                                   half_sizes=[(0.5 * s, 0.5 * s)] * len(walls),
                                                   colors=[(90, 90, 90)]))
     # the grid's shape: the map frame back into world y, and a map with no inner walls at all
     recorder.static(f"{LOCALIZE}/map/size", rr.Scalars([lay.rows, lay.cols, s]))
-    seeds = result.seeds[:record_seeds] if record_seeds is not None else result.seeds
-    for i, seed in enumerate(seeds):
-        w = result.walks[i]
-        base = f"{LOCALIZE}/{seed}"
-        steps = np.arange(w.steps + 1)
-        recorder.columns(f"{base}/truth", w.poses, step=steps)
+
+
+def log_walk(recorder: Recorder, result, i: int, setup, cloud: list | None) -> None:
+    """Walk ``i`` of a localisation comparison (:mod:`estimation.maze_compare`), seed ``S``, on the
+    ``step`` timeline:
+
+    - ``/localize/S/truth``, ``/localize/S/METHOD/pose``: ``[x, y, yaw]`` in world metres (Scalars);
+    - ``/localize/S/mcl/particles``: the cloud as Arrows2D (position and heading, coloured by
+      weight) and ``/localize/S/mcl/weights`` (Tensor), from ``cloud`` = [(poses, weights)] per step;
+    - ``/localize/S/view/...``: the truth, each estimate with its 2σ ellipse, the 8 rays as measured
+      (from the truth) and as expected at the MCL estimate — drawn in the map frame over the
+      static ``/localize/map`` walls;
+    - ``/localize/S/hmm/belief``: the grid HMM's belief image."""
+    from .localize import belief_image
+
+    lay = setup.lay
+    height = lay.rows * lay.cell_size
+    seed, w = result.seeds[i], result.walks[i]
+    base = f"{LOCALIZE}/{seed}"
+    steps = np.arange(w.steps + 1)
+    recorder.columns(f"{base}/truth", w.poses, step=steps)
+    for method, tracks in result.tracks.items():
+        if tracks:
+            recorder.columns(f"{base}/{method}/pose", tracks[i].poses, step=steps)
+    mcl = result.tracks.get("mcl") or []
+    hmm = result.tracks.get("hmm") or []
+    for t in steps:
+        t = int(t)
+        truth = w.poses[t]
+        recorder.log(f"{base}/view/truth", rr.Arrows2D(**_arrows(height, truth[None], 0.4), colors=[(0, 200, 0)],
+                                                     radii=0.03), step=t)
+        recorder.log(f"{base}/view/rays/measured", rr.LineStrips2D(_rays(height, truth, w.ranges[t]),
+                                                                 colors=[(0, 160, 255)], radii=0.01), step=t)
+        if mcl:
+            est = mcl[i].poses[t]
+            expected = setup.table.expected(np.full(len(w.ranges[t]), est[0]), np.full(len(w.ranges[t]), est[1]),
+                                            est[2] + 2.0 * math.pi * np.arange(len(w.ranges[t])) / len(w.ranges[t]))
+            recorder.log(f"{base}/view/rays/expected", rr.LineStrips2D(_rays(height, est, expected),
+                                                                     colors=[(255, 140, 0)], radii=0.01), step=t)
         for method, tracks in result.tracks.items():
-            if tracks:
-                recorder.columns(f"{base}/{method}/pose", tracks[i].poses, step=steps)
-        mcl = result.tracks.get("mcl") or []
-        hmm = result.tracks.get("hmm") or []
-        for t in steps:
-            t = int(t)
-            truth = w.poses[t]
-            recorder.log(f"{base}/view/truth", rr.Arrows2D(**_arrows(height, truth[None], 0.4), colors=[(0, 200, 0)],
-                                                         radii=0.03), step=t)
-            recorder.log(f"{base}/view/rays/measured", rr.LineStrips2D(_rays(height, truth, w.ranges[t]),
-                                                                     colors=[(0, 160, 255)], radii=0.01), step=t)
-            if mcl:
-                est = mcl[i].poses[t]
-                expected = setup.table.expected(np.full(len(w.ranges[t]), est[0]), np.full(len(w.ranges[t]), est[1]),
-                                                est[2] + 2.0 * math.pi * np.arange(len(w.ranges[t])) / len(w.ranges[t]))
-                recorder.log(f"{base}/view/rays/expected", rr.LineStrips2D(_rays(height, est, expected),
-                                                                         colors=[(255, 140, 0)], radii=0.01), step=t)
-            for method, tracks in result.tracks.items():
-                if not tracks:
-                    continue
-                tr = tracks[i]
-                est = tr.poses[t]
-                if np.isnan(est[2]):
-                    recorder.log(f"{base}/view/{method}", rr.Points2D(_map_xy(height, [est[0]], [est[1]]), radii=0.1,
-                                                                      colors=[(200, 0, 200)]), step=t)
-                else:
-                    recorder.log(f"{base}/view/{method}", rr.Arrows2D(**_arrows(height, est[None], 0.4), radii=0.03,
-                                                                      colors=[(220, 0, 0)]), step=t)
-                if tr.cov is not None:
-                    recorder.log(f"{base}/view/{method}/ellipse", rr.LineStrips2D([_ellipse(height, est, tr.cov[t])],
-                                                                                  colors=[(220, 0, 0)], radii=0.01),
-                                 step=t)
-            if seed in clouds:
-                poses, weights = clouds[seed][t]
-                shade = weights / weights.max() if weights.max() > 0 else weights
-                colors = np.column_stack([np.full(len(shade), 255), 255 * (1 - shade), 255 * (1 - shade)])
-                recorder.log(f"{base}/mcl/particles", rr.Arrows2D(**_arrows(height, poses, 0.12), radii=0.008,
-                                                                  colors=colors.astype(np.uint8)), step=t)
-                recorder.log(f"{base}/mcl/weights", rr.Tensor(weights.copy()), step=t)
-            if hmm:
-                recorder.log(f"{base}/hmm/belief", rr.Image(belief_image(lay, hmm[i].beliefs[t], int(w.cells[t]))),
+            if not tracks:
+                continue
+            tr = tracks[i]
+            est = tr.poses[t]
+            if np.isnan(est[2]):
+                recorder.log(f"{base}/view/{method}", rr.Points2D(_map_xy(height, [est[0]], [est[1]]), radii=0.1,
+                                                                  colors=[(200, 0, 200)]), step=t)
+            else:
+                recorder.log(f"{base}/view/{method}", rr.Arrows2D(**_arrows(height, est[None], 0.4), radii=0.03,
+                                                                  colors=[(220, 0, 0)]), step=t)
+            if tr.cov is not None:
+                recorder.log(f"{base}/view/{method}/ellipse", rr.LineStrips2D([_ellipse(height, est, tr.cov[t])],
+                                                                              colors=[(220, 0, 0)], radii=0.01),
                              step=t)
+        if cloud is not None:
+            poses, weights = cloud[t]
+            shade = weights / weights.max() if weights.max() > 0 else weights
+            colors = np.column_stack([np.full(len(shade), 255), 255 * (1 - shade), 255 * (1 - shade)])
+            recorder.log(f"{base}/mcl/particles", rr.Arrows2D(**_arrows(height, poses, 0.12), radii=0.008,
+                                                              colors=colors.astype(np.uint8)), step=t)
+            recorder.log(f"{base}/mcl/weights", rr.Tensor(weights.copy()), step=t)
+        if hmm:
+            recorder.log(f"{base}/hmm/belief", rr.Image(belief_image(lay, hmm[i].beliefs[t], int(w.cells[t]))),
+                         step=t)
+    recorder.flush()  # a finished walk is on disk before the next one starts
+
+
+def log_localization_summary(recorder: Recorder, summary: list[dict], keys=()) -> None:
+    """``/localize/summary/METHOD``: the deterministic figures of each row (``keys``), at step 0."""
     for row in summary:
         if not row.get("note"):
             recorder.log(f"{LOCALIZE}/summary/{row['method']}",
                          rr.Scalars([float(row.get(k, math.nan)) for k in keys]), step=0)
+
+
+def log_localization(recorder: Recorder, result, setup, *, record_seeds: int | None, clouds: dict,
+                     summary: list[dict], keys=()) -> list[int]:
+    """A whole comparison at once: the map, the first ``record_seeds`` walks (:func:`log_walk`) and
+    the summary (:func:`log_localization_summary`). Returns the seeds recorded."""
+    log_map(recorder, setup.lay)
+    seeds = result.seeds[:record_seeds] if record_seeds is not None else result.seeds
+    for i, seed in enumerate(seeds):
+        log_walk(recorder, result, i, setup, clouds.get(seed))
+    log_localization_summary(recorder, summary, keys)
     return list(seeds)
 
 
@@ -339,11 +364,22 @@ def read_cloud(rec, seed: int, step: int) -> tuple[np.ndarray, np.ndarray]:
 
 # -- identification ------------------------------------------------------------------------------
 def log_identification(recorder: Recorder, run, posterior, comparison: dict) -> None:
-    """The run identified from, the MCMC chain, the posterior summary and the KF comparison."""
+    """The run identified from, the MCMC chain, the posterior summary and the KF comparison, at once."""
     log_cart_run(recorder, IDENTIFY, run)
-    chain = np.arange(len(posterior.damping))
-    recorder.columns("mcmc/damping", posterior.damping, sample=chain)
-    recorder.columns("mcmc/sigma", posterior.sigma, sample=chain)
+    log_chain(recorder, 0, posterior.damping, posterior.sigma)
+    log_posterior(recorder, posterior, comparison)
+
+
+def log_chain(recorder: Recorder, start: int, damping: np.ndarray, sigma: np.ndarray) -> None:
+    """A block of the chain, ``/mcmc/damping`` and ``/mcmc/sigma`` from sample ``start`` on."""
+    chain = start + np.arange(len(damping))
+    recorder.columns("mcmc/damping", damping, sample=chain)
+    recorder.columns("mcmc/sigma", sigma, sample=chain)
+    recorder.flush()
+
+
+def log_posterior(recorder: Recorder, posterior, comparison: dict) -> None:
+    """``/estimation/identify/{damping,sigma}`` ``[mean, lo, hi, true]`` and the KF comparison (step 0)."""
     s = posterior.summary()
     for name in ("damping", "sigma"):
         r = s[name]

@@ -76,14 +76,17 @@ class Posterior:
             r = s[name]
             rows.append(f"| {name} ({unit}) | {r['true']:.4g} | {r['mean']:.4g} | [{r['lo']:.4g}, {r['hi']:.4g}] | "
                         f"{r['ess']:.0f} |")
-        return "\n".join(rows) + f"\n\nMetropolis-Hastings acceptance rate {s['acceptance_rate']:.2f}"
+        rate = s["acceptance_rate"]
+        said = f"{rate:.2f}" if np.isfinite(rate) else "not known (the chain was stopped)"
+        return "\n".join(rows) + f"\n\nMetropolis-Hastings acceptance rate {said}"
 
 
 def identify(problem: CartProblem, run: CartRun, *, n_samples: int, burn_in: int,
              prior_damping: float = 1.0, prior_sigma: float = 0.1, seed: int | np.random.Generator | None = None,
-             progress: bool = False) -> Posterior:
+             progress: bool = False, on_chunk=None) -> Posterior:
     """Posterior over (b, σ) from the run's readings (a Gaussian position sensor). The chain's length
-    is required: ``testbed identify`` takes its defaults from one place, its config."""
+    is required: ``testbed identify`` takes its defaults from one place, its config. ``on_chunk(start,
+    damping, sigma)`` is given each block of 100 kept samples as it is drawn."""
     if problem.scenario.sensor != "gaussian":
         raise ValueError(f"identify needs the Gaussian position sensor, scenario {problem.scenario.name!r} "
                          f"has {problem.scenario.sensor!r}")
@@ -96,10 +99,18 @@ def identify(problem: CartProblem, run: CartRun, *, n_samples: int, burn_in: int
         return prior + kalman_loglik(problem, run, b, s, kf)
 
     x0 = mu.copy()
+    blocks = None if on_chunk is None else (lambda start, theta: on_chunk(start, *np.exp(theta).T))
     chain = metropolis_hastings(log_post, x0, n_samples, proposal_scale=np.array([0.2, 0.1]), adapt=True,
-                                burn_in=burn_in, seed=seed, progress=progress)
+                                burn_in=burn_in, seed=seed, progress=progress, on_chunk=blocks)
     b, s = np.exp(chain.samples).T
     return Posterior(b, s, problem.true_model.damping, problem.sensor.sigma, chain)
+
+
+def partial_posterior(problem: CartProblem, damping: np.ndarray, sigma: np.ndarray) -> Posterior:
+    """The posterior over the samples a stopped chain kept (its acceptance rate unknown: NaN)."""
+    theta = np.log(np.column_stack([damping, sigma]))
+    return Posterior(np.asarray(damping), np.asarray(sigma), problem.true_model.damping, problem.sensor.sigma,
+                     MCMCResult(theta, float("nan")))
 
 
 def tuned_vs_mistuned(problem: CartProblem, posterior: Posterior, seeds: list[int], *,

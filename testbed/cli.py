@@ -56,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.run(args) or 0)
     except KeyboardInterrupt as exc:
+        if getattr(exc, "report", None):  # the table over what was finished
+            print(exc.report)
         message = str(exc) or "what was recorded so far is kept"
         print(f"testbed {args.command}: interrupted: {message}", file=sys.stderr)
         return 130

@@ -255,14 +255,21 @@ def _setup_diff(p: argparse.ArgumentParser) -> None:
 
 def _run_diff(args) -> int:
     from sim.recording import diff
+    from sim.recording.provenance import describe_changes, version_changes
     a, b = _read(args.a), _read(args.b)
     diffs = diff(a, b)
+    changes = version_changes(a.metadata.get("versions"), b.metadata.get("versions") or {})
+    versions = f"  versions: {describe_changes(changes, now=False)}" if changes else ""
     if not diffs:
         print(f"same: {len(a.entities)} entities hold the same data (metadata less run ids, times and versions)")
+        if versions:
+            print(versions + " (the data match all the same)")
         return 0
     print(f"different: {len(diffs)} entities differ")
     for d in diffs:
         print(f"  {d}")
+    if versions:
+        print(versions + " (a likely cause of the differences)")
     return 1
 
 
@@ -301,8 +308,10 @@ def _run_sweep(args) -> int:
     if res["summary"] is not None:
         print(f"summary recording {res['summary']}   plot: testbed plot {res['summary']}")
     if res["failed"]:
-        print(f"{res['failed']} cells failed (their errors are in the table); --retry-failed runs them again")
-    return min(res["failed"], 100)
+        print(f"{res['failed']} of {res['cells']} cells failed (their errors are in the table); --retry-failed "
+              "runs them again")
+        return 1  # one code for "cells failed", whatever their number: 2 and 3 mean other things
+    return 0
 
 
 COMMANDS = {

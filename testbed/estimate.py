@@ -12,12 +12,13 @@ from pathlib import Path
 
 from estimation.cart import SCENARIOS
 from estimation.compare import FILTERS, CompareResult, applicable, compare, markdown_table
-from estimation.record import log_comparison
+from estimation.record import log_compared_run, log_comparison_rows
 from estimation.resampling import SCHEMES
 from sim.recording import Recorder, claim_path
 
 from .blueprints import blueprint
 from .config import ConfigError, option, to_dict
+from .interrupt import Interrupted, deferred
 from .reports import log_report
 
 
@@ -50,16 +51,62 @@ class EstimateConfig:
 
 def run(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool = False,
         metadata: dict | None = None) -> tuple[CompareResult, Path, Path]:
-    """Compare the filters; record to ``out/stem.rrd``, the table to ``out/stem.csv`` (or ``.json``)."""
+    """Compare the filters; record to ``out/stem.rrd``, the table to ``out/stem.csv`` (or ``.json``).
+
+    Each seed is recorded as soon as every filter has run on it. Ctrl-C or SIGTERM keeps the
+    finished seeds, writes the table over them and raises :class:`~testbed.interrupt.Interrupted`."""
     rrd = claim_path(out, stem, ".rrd", also=("." + cfg.format,))
     meta = {"kind": "estimate", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
-    with Recorder(rrd, metadata=meta, blueprint=blueprint("estimate")) as recorder:
-        result = compare(cfg.scenarios, cfg.filters, particles=cfg.particles,
-                         seeds=range(cfg.seed, cfg.seed + cfg.seeds), steps=cfg.steps, keep_clouds=cfg.cloud_every,
-                         progress=progress, resample=cfg.resample, ess_threshold=cfg.ess_threshold,
-                         smoothing=cfg.smooth)
-        recorded = log_comparison(recorder, result, record_seeds=cfg.record_seeds)
-        recorder.progress["recorded_seeds"] = recorded
+    shown: list[int] = []
+    so_far: list[CompareResult] = []
+
+    def run_done(run, traces, result):
+        i = len(result.runs[run.scenario.name]) - 1
+        with deferred():
+            if cfg.record_seeds is None or i < cfg.record_seeds:
+                log_compared_run(recorder, run, traces, first=i == 0, world=not shown)
+                shown.append(run.seed)
+            so_far[:] = [result]
+
+    def finish(result):
+        log_comparison_rows(recorder, result.rows)
+        recorder.progress["recorded_seeds"] = sorted(set(shown))
         log_report(recorder, markdown_table(result.rows))
-    table = result.write(rrd.with_suffix("." + cfg.format))
+        return result.write(rrd.with_suffix("." + cfg.format))
+
+    with Recorder(rrd, metadata=meta, blueprint=blueprint("estimate")) as recorder:
+        try:
+            result = compare(cfg.scenarios, cfg.filters, particles=cfg.particles,
+                             seeds=range(cfg.seed, cfg.seed + cfg.seeds), steps=cfg.steps,
+                             keep_clouds=cfg.cloud_every, progress=progress, resample=cfg.resample,
+                             ess_threshold=cfg.ess_threshold, smoothing=cfg.smooth, on_run=run_done)
+        except KeyboardInterrupt:
+            done = so_far[0] if so_far else None
+            n = sum(len(r) for r in done.runs.values()) if done else 0
+            total = cfg.seeds * len(cfg.scenarios)
+            recorder.progress.update(runs_done=n, runs=total)
+            if done is None:
+                raise Interrupted(f"before the first of {total} runs was done; the recording {rrd} holds its "
+                                  "metadata only") from None
+            done.rows = done.summary()
+            table = finish(done)
+            raise Interrupted(f"after {n} of {total} runs (scenario × seed); kept the recording {rrd} and the table "
+                              f"over the finished runs, {table}", report=markdown_table(done.rows)) from None
+        table = finish(result)
     return result, rrd, table
+
+
+def prefix_config(cfg: EstimateConfig, rec) -> EstimateConfig:
+    """For a recording of part of its run: only the scenarios it reached, and when it stopped in the
+    first one, only the seeds it finished there. The rows of a scenario cut short are over fewer
+    seeds than the re-run's, so the partial run's table is not compared (:data:`PARTIAL_IGNORE`)."""
+    from dataclasses import replace
+    done = (rec.status or {}).get("runs_done")
+    if done is None:
+        return cfg
+    reached = -(-int(done) // cfg.seeds)
+    return replace(cfg, scenarios=cfg.scenarios[:max(reached, 1)], seeds=min(cfg.seeds, max(int(done), 1)))
+
+
+#: entities of a partial estimate recording that the shortened re-run cannot reproduce
+PARTIAL_IGNORE = ("/estimation/summary",)

@@ -13,7 +13,10 @@ from . import estimate, identify, learn, localize
 
 EXPERIMENTS = {
     "learn": (learn.LearnConfig, learn.run, learn.prefix_config),
-    "estimate": (estimate.EstimateConfig, estimate.run, None),
-    "localize": (localize.LocalizeConfig, localize.run, None),
-    "identify": (identify.IdentifyConfig, identify.run, None),
+    "estimate": (estimate.EstimateConfig, estimate.run, estimate.prefix_config),
+    "localize": (localize.LocalizeConfig, localize.run, localize.prefix_config),
+    "identify": (identify.IdentifyConfig, identify.run, identify.prefix_config),
 }
+
+#: per experiment, entities a partial recording holds that its shortened re-run cannot reproduce
+PARTIAL_IGNORE = {"estimate": estimate.PARTIAL_IGNORE}

@@ -13,12 +13,15 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from estimation.cart import SCENARIOS, CartProblem
-from estimation.record import log_identification, read_cart_run
-from estimation.sysid import identify, tuned_vs_mistuned
+import numpy as np
+
+from estimation.record import IDENTIFY, log_cart_run, log_chain, log_posterior, read_cart_run
+from estimation.sysid import identify, partial_posterior, tuned_vs_mistuned
 from sim.recording import Recorder, claim_path, read_recording
 
 from .blueprints import blueprint
 from .config import ConfigError, option, to_dict
+from .interrupt import Interrupted, deferred
 from .reports import log_report
 
 
@@ -46,14 +49,42 @@ def source_run(cfg: IdentifyConfig):
 
 
 def run(cfg: IdentifyConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None):
+    """Sample the posterior, then compare the tuned and the mistuned KF; record to ``out/stem.rrd``.
+
+    The chain is recorded in blocks of 100 samples as they are drawn: Ctrl-C or SIGTERM keeps them,
+    summarises the posterior over them and raises :class:`~testbed.interrupt.Interrupted`."""
     problem, cart_run = source_run(cfg)  # a bad source fails before any file is created
     rrd = claim_path(out, stem, ".rrd")
     meta = {"kind": "identify", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
+    kept: list[tuple[np.ndarray, np.ndarray]] = []
+
+    def chunk(start, damping, sigma):
+        with deferred():
+            log_chain(recorder, start, damping, sigma)
+            kept.append((damping, sigma))
+
     with Recorder(rrd, metadata=meta, blueprint=blueprint("identify")) as recorder:
-        post = identify(problem, cart_run, n_samples=cfg.samples, burn_in=cfg.burn_in, seed=cfg.seed,
-                        progress=progress)
-        comparison = tuned_vs_mistuned(problem, post, [cfg.seed + 1000 + i for i in range(5)])
-        log_identification(recorder, cart_run, post, comparison)
+        log_cart_run(recorder, IDENTIFY, cart_run)
+        post = None
+        try:
+            post = identify(problem, cart_run, n_samples=cfg.samples, burn_in=cfg.burn_in, seed=cfg.seed,
+                            progress=progress, on_chunk=chunk)
+            comparison = tuned_vs_mistuned(problem, post, [cfg.seed + 1000 + i for i in range(5)])
+        except KeyboardInterrupt:
+            k = sum(len(d) for d, _ in kept)
+            recorder.progress.update(samples_done=k, samples=cfg.samples)
+            if k < 2:
+                raise Interrupted(f"during burn-in, before a block of samples was kept (of {cfg.samples}); the "
+                                  f"recording {rrd} holds the run identified from") from None
+            if post is None:  # else the chain was done, and the comparison of the two KFs was stopped
+                post = partial_posterior(problem, np.concatenate([d for d, _ in kept]),
+                                         np.concatenate([s for _, s in kept]))
+            log_posterior(recorder, post, {})
+            log_report(recorder, post.table())
+            raise Interrupted(f"after {k} of {cfg.samples} samples; kept the recording {rrd} with the chain so far",
+                              report=f"Posterior over the first {k} of {cfg.samples} samples (interrupted)\n\n"
+                                     + post.table()) from None
+        log_posterior(recorder, post, comparison)
         log_report(recorder, post.table())
     return post, comparison, rrd
 
@@ -63,3 +94,13 @@ def table(comparison: dict) -> str:
     for label, r in comparison.items():
         rows.append(f"| {label} | {r['damping']:.4g} | {r['sigma']:.4g} | {r['pos_rmse']:.4f} |")
     return "\n".join(rows)
+
+
+def prefix_config(cfg: IdentifyConfig, rec) -> IdentifyConfig:
+    """For a recording of part of its run: the chain only as long as the part recorded (its first
+    samples are the same whatever the length; the posterior is then over the same samples)."""
+    done = (rec.status or {}).get("samples_done")
+    if done is None:
+        done = len(rec.series("mcmc/damping")[0]) if "/mcmc/damping" in rec.entities else 0
+    return dataclasses.replace(cfg, samples=max(int(done), 10)) if done else cfg
+

@@ -23,6 +23,7 @@ from sim.recording import Recorder, RecordRun, claim_path
 
 from .blueprints import blueprint
 from .config import ConfigError, option, to_dict
+from .interrupt import Interrupted
 
 POLICIES = ("greedy", "epsilon-greedy", "softmax")
 DECAYS = ("constant", "linear", "exponential")
@@ -175,17 +176,19 @@ class LearnRun:
     recording: Path
 
 
-class Interrupted(KeyboardInterrupt):
-    """Ctrl-C or SIGTERM during a run, after what could be kept was saved; the message says what."""
+def check_world(cfg: LearnConfig) -> None:
+    """Build every world and agent of ``cfg`` once and close them: ``ConfigError`` for a world that
+    cannot be made (``--kw layout=nosuch``) or that a tabular agent cannot use."""
+    for algo in cfg.algorithm:
+        env, _ = build(cfg, algo)
+        env.close()
 
 
 def run(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None,
         record_seeds: int | None = None) -> list[LearnRun]:
     """Train and evaluate every algorithm of ``cfg``, each recorded to ``out/<stem>-<algorithm>.rrd``.
     Every world and agent is built once before any file is created."""
-    for algo in cfg.algorithm:
-        env, _ = build(cfg, algo)
-        env.close()
+    check_world(cfg)
     return [run_one(replace(cfg, algorithm=[algo]), out=out, stem=f"{stem}-{algo}", progress=progress,
                     metadata=metadata) for algo in cfg.algorithm]
 

@@ -18,11 +18,12 @@ from estimation.maze_compare import (DETERMINISTIC, METHODS, SENSOR_MODELS, Maze
                                      markdown_table)
 from estimation.compare import write_rows
 from estimation.mcl import KLD, Recovery
-from estimation.record import log_localization
+from estimation.record import log_localization_summary, log_map, log_walk
 from sim.recording import Recorder, claim_path
 
 from .blueprints import blueprint
 from .config import ConfigError, option, to_dict
+from .interrupt import Interrupted, deferred
 from .reports import log_report
 
 #: An HMM over K cells keeps K x K transition matrices, one per action: 5 K^2 doubles.
@@ -95,7 +96,10 @@ class LocalizeConfig:
 
 
 def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None):
-    """Compare the methods; record to ``out/stem.rrd``, the table to ``stem.csv`` and ``stem.json``."""
+    """Compare the methods; record to ``out/stem.rrd``, the table to ``stem.csv`` and ``stem.json``.
+
+    Each walk is recorded as soon as every method has finished it. Ctrl-C or SIGTERM keeps the
+    finished walks, writes the table over them, and raises :class:`~testbed.interrupt.Interrupted`."""
     rrd = claim_path(out, stem, ".rrd", also=(".csv", ".json"))
     meta = {"kind": "localize", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
     setup = cfg.setup()
@@ -106,23 +110,47 @@ def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, me
     seeds = list(range(cfg.seed, cfg.seed + cfg.seeds))
     recorded = set(seeds[:cfg.record_seeds])
     clouds: dict = {}
+    finished = []  # the result over the walks done so far
 
     def keep(method, seed, t, mcl):
         if method == "mcl" and seed in recorded:
             clouds.setdefault(seed, []).append((mcl.pf.particles.copy(), mcl.pf.weights.copy()))
 
-    with Recorder(rrd, metadata=meta, blueprint=blueprint("localize", seed=cfg.seed)) as recorder:
-        result = compare_localizers(setup, cfg.methods, seeds, steps=cfg.steps, global_=cfg.global_localization,
-                                    kidnap=cfg.kidnap, particles=None if kld else int(cfg.particles), kld=kld,
-                                    recovery=recovery, both=cfg.recovery == "both", sensor=cfg.sensor_model,
-                                    flip=cfg.flip, callback=keep,
-                                    progress=progress)
+    def walk_done(i, so_far):
+        with deferred():
+            if so_far.seeds[i] in recorded:
+                log_walk(recorder, so_far, i, setup, clouds.pop(so_far.seeds[i], None))
+            finished[:] = [so_far]
+
+    def finish(result):
         rows = result.rows()
-        recorder.progress["recorded_seeds"] = log_localization(recorder, result, setup, record_seeds=cfg.record_seeds,
-                                                               clouds=clouds, summary=rows, keys=DETERMINISTIC)
+        log_localization_summary(recorder, rows, DETERMINISTIC)
         log_report(recorder, markdown_table(rows))
-    write_rows(rows, rrd.with_suffix(".csv"))
-    write_rows(rows, rrd.with_suffix(".json"))
+        write_rows(rows, rrd.with_suffix(".csv"))
+        write_rows(rows, rrd.with_suffix(".json"))
+        return rows
+
+    with Recorder(rrd, metadata=meta, blueprint=blueprint("localize", seed=cfg.seed)) as recorder:
+        log_map(recorder, setup.lay)
+        try:
+            result = compare_localizers(setup, cfg.methods, seeds, steps=cfg.steps, global_=cfg.global_localization,
+                                        kidnap=cfg.kidnap, particles=None if kld else int(cfg.particles), kld=kld,
+                                        recovery=recovery, both=cfg.recovery == "both", sensor=cfg.sensor_model,
+                                        flip=cfg.flip, callback=keep, on_walk=walk_done, progress=progress)
+        except KeyboardInterrupt:
+            done = finished[0] if finished else None
+            k = len(done.walks) if done else 0
+            recorder.progress.update(seeds_done=k, seeds=cfg.seeds, recorded_seeds=[s for s in seeds[:k] if s in recorded])
+            if not k:
+                raise Interrupted(f"before the first of {cfg.seeds} walks was done; the recording "
+                                  f"{rrd} holds its setup only") from None
+            rows = finish(done)
+            raise Interrupted(f"after {k} of {cfg.seeds} seeds; kept the recording {rrd} and the "
+                              f"table over the finished seeds, {rrd.with_suffix('.csv')}",
+                              report=describe(cfg) + f" (interrupted: {k} of {cfg.seeds} seeds)\n\n"
+                              + markdown_table(rows)) from None
+        rows = finish(result)
+        recorder.progress["recorded_seeds"] = seeds[:cfg.record_seeds]
     return result, rows, rrd
 
 
@@ -134,3 +162,14 @@ def describe(cfg: LocalizeConfig) -> str:
     return (f"Maze localisation on {cfg.layout}: {mode}{kid}; {cfg.seeds} walk{'s' if cfg.seeds > 1 else ''} of {cfg.steps} moves, slip "
             f"{cfg.slip}, range noise σ {cfg.range_sigma} m + {cfg.range_outliers:.0%} outliers of each kind; "
             f"MCL: {parts}, {cfg.sensor_model} model")
+
+
+def prefix_config(cfg: LocalizeConfig, rec) -> LocalizeConfig:
+    """For a recording of part of its run: the walks it finished (the status says how many; a killed
+    run's are counted from the recorded walks), so that ``--verify`` re-runs only those. The table
+    over K walks is the table the interrupted run wrote."""
+    from dataclasses import replace
+    done = (rec.status or {}).get("seeds_done")
+    if done is None:
+        done = sum(f"/localize/{s}/truth" in rec.entities for s in range(cfg.seed, cfg.seed + cfg.seeds))
+    return replace(cfg, seeds=int(done)) if done else cfg

@@ -24,6 +24,12 @@ def status_line(rec: Recording) -> str:
         text = "unknown: the writer never closed the file (killed?)"
     elif s.get("status") == "interrupted":
         at = f" at episode {s['episodes']}" if "episodes" in s else ""
+        if "seeds_done" in s:
+            at = f" after {s['seeds_done']} of {s['seeds']} seeds"
+        if "runs_done" in s:
+            at = f" after {s['runs_done']} of {s['runs']} runs"
+        if "samples_done" in s:
+            at = f" after {s['samples_done']} of {s['samples']} samples"
         text = f"interrupted{at}" + (f" ({s['phase']})" if s.get("phase") else "")
     elif s.get("status") == "failed":
         text = f"failed: {s.get('error', '?')}"

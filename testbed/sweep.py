@@ -40,6 +40,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import sys
 import tempfile
 import threading
 import time
@@ -152,6 +153,10 @@ def load_spec(path: Path) -> Spec:
             raise ConfigError(f"{src}: [grid] {name} = {values!r}: must be a list of values")
         if not values:
             raise ConfigError(f"{src}: [grid] {name} = []: must name at least one value")
+        dup = _repeated(values)
+        if dup is not None:
+            raise ConfigError(f"{src}: [grid] {name} lists {json.dumps(dup)} twice: each value must be a different "
+                              "setting (replicates come from seeds)")
     rnd = dict(data.get("random", {}))
     count = rnd.pop("count", 0)
     if rnd and (isinstance(count, bool) or not isinstance(count, int) or count < 1):
@@ -164,6 +169,9 @@ def load_spec(path: Path) -> Spec:
         if isinstance(d, list):
             if not d:
                 raise ConfigError(f"{src}: [random] {name} = []: must name at least one choice")
+            dup = _repeated(d)
+            if dup is not None:
+                raise ConfigError(f"{src}: [random] {name} lists the choice {json.dumps(dup)} twice")
             continue
         if not isinstance(d, dict) or set(d) - {"low", "high", "log", "int"} or not {"low", "high"} <= set(d):
             raise ConfigError(f"{src}: [random] {name} = {d!r}: must be a list of choices or "
@@ -173,7 +181,25 @@ def load_spec(path: Path) -> Spec:
                 or not lo < hi or (d.get("log") and lo <= 0):
             raise ConfigError(f"{src}: [random] {name}: needs finite low < high (and low > 0 with log), got "
                               f"low = {lo!r}, high = {hi!r}")
-    return Spec(experiment, base, grid, rnd, int(count), replicates, int(master), int(probe), src)
+    spec = Spec(experiment, base, grid, rnd, int(count), replicates, int(master), int(probe), src)
+    draws = [json.dumps(d, sort_keys=True) for d in _draws(spec)]
+    if len(set(draws)) < len(draws):
+        first = next(d for i, d in enumerate(draws) if d in draws[:i])
+        raise ConfigError(f"{src}: [random] draws the same setting {first} twice in {count} draws (too few "
+                          "choices or integers for the count): lower count, or widen the ranges")
+    return spec
+
+
+def _repeated(values: list):
+    """The first value listed twice (compared as canonical JSON: 1 and 1.0 are one setting), or None."""
+    seen = set()
+    for v in values:
+        key = json.dumps(v, sort_keys=True)
+        if key in seen or (isinstance(v, float) and v.is_integer() and json.dumps(int(v)) in seen) \
+                or (isinstance(v, int) and not isinstance(v, bool) and json.dumps(float(v)) in seen):
+            return v
+        seen.add(key)
+    return None
 
 
 # -- cells ---------------------------------------------------------------------------------------
@@ -242,13 +268,23 @@ def cell_config(spec: Spec, cell: Cell) -> dict:
 def check_cells(spec: Spec, todo: list[Cell]) -> None:
     """Every cell's config built and checked before anything runs; the first bad one is named."""
     cls = _cls(spec.experiment)
-    seen = set()
+    seen, worlds = set(), set()
     for cell in todo:
         key = json.dumps(cell.params, sort_keys=True)
         if key in seen:
             continue
         seen.add(key)
-        from_dict(cls, cell_config(spec, cell), f"{spec.source}: cell {cell.params}")
+        where = f"{spec.source}: cell {cell.params}"
+        cfg = from_dict(cls, cell_config(spec, cell), where)
+        if spec.experiment == "learn":  # the world itself, made once per distinct one (a layout that is not there)
+            from . import learn
+            world = json.dumps([cfg.env, cfg.env_kwargs, cfg.discretizer, cfg.algorithm], sort_keys=True)
+            if world not in worlds:
+                worlds.add(world)
+                try:
+                    learn.check_world(cfg)
+                except ConfigError as exc:
+                    raise ConfigError(f"{where}: {exc}") from None
 
 
 # -- one cell ------------------------------------------------------------------------------------
@@ -275,9 +311,8 @@ def _learn_metrics(cfg, out: Path, probe_every: int) -> tuple[dict, list]:
 
 
 def _flat(rows: list[dict], keys: list[str], columns: dict[str, str]) -> dict:
-    """One row's metrics, or several rows' under ``label.metric`` (label from ``keys``)."""
-    if len(rows) == 1:
-        return {new: rows[0][old] for new, old in columns.items()}
+    """Several rows' metrics under ``label.metric`` (label from ``keys``): the same columns in every
+    cell of a sweep whatever it varies."""
     out = {}
     for row in rows:
         label = ".".join(str(row[k]) for k in keys if row.get(k) not in (None, ""))
@@ -291,7 +326,9 @@ def _experiment_metrics(experiment: str, cfg, out: Path, probe_every: int) -> tu
     if experiment == "estimate":
         from . import estimate
         result, _, _ = estimate.run(cfg, out=out, stem="cell")
-        return _flat(result.rows, ["scenario", "filter", "particles"],
+        # the count labels a column only when a cell runs several: a swept count is a column of its own
+        label = ["scenario", "filter"] + (["particles"] if len(cfg.particles) > 1 else [])
+        return _flat(result.rows, label,
                      {"rmse": "pos_rmse", "vel_rmse": "vel_rmse", "nees": "nees", "nis": "nis",
                       "loglik": "loglik"}), None
     if experiment == "localize":
@@ -311,7 +348,11 @@ def run_cell(job: dict) -> dict:
     """One cell, in a worker: build its config, run it, return its row (never raises)."""
     t0 = time.perf_counter()
     row = {"cell": job["id"], "replicate": job["replicate"], "seed": job["seed"], **job["params"]}
-    scratch = Path(job["record_dir"]) / job["id"] if job["record_dir"] else Path(tempfile.mkdtemp(prefix="cell-"))
+    if job["record_dir"]:
+        scratch = Path(job["record_dir"]) / job["id"]
+        shutil.rmtree(scratch, ignore_errors=True)  # a killed earlier attempt's partial recording
+    else:
+        scratch = Path(tempfile.mkdtemp(prefix="cell-"))
     try:
         cfg = from_dict(_cls(job["experiment"]), job["config"], f"cell {job['id']}")
         metrics, curve = _experiment_metrics(job["experiment"], cfg, scratch, job["probe_every"])
@@ -330,13 +371,24 @@ def run_cell(job: dict) -> dict:
 
 
 # -- results -------------------------------------------------------------------------------------
+class SweepWriteError(RuntimeError):
+    """A row, table or spec file of the sweep could not be written (full disk, folder gone)."""
+
+
 def _write_atomic(path: Path, text: str) -> None:
+    """``text`` to ``path`` through a temporary file and a rename: a reader sees the old file or
+    the whole new one. On failure the temporary file is removed and the error names the folder."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise SweepWriteError(f"cannot write {path.name} in {path.parent}: {exc.strerror or exc}; the rows "
+                              "written before are kept, run the same command again once there is room") from None
 
 
 def _jsonable(v):
@@ -350,12 +402,17 @@ def save_row(out: Path, row: dict) -> None:
 
 
 def load_rows(out: Path) -> dict[str, dict]:
+    """The rows saved in ``out/cells``, by cell id. A file there that is not a row this sweep wrote
+    (damaged, another tool's, a folder, a row under another cell's name) is left out: its cell runs
+    again."""
     rows = {}
     for p in sorted((out / "cells").glob("*.json")):
         try:
             row = json.loads(p.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError):
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError):
             continue  # a row is written atomically; anything else there is not one
+        if not isinstance(row, dict) or row.get("cell") != p.stem or row.get("status") not in ("ok", "failed"):
+            continue
         rows[row["cell"]] = {k: (math.nan if v is None and k != "_curve" else v) for k, v in row.items()}
     return rows
 
@@ -386,25 +443,35 @@ def groups(rows: list[dict], params: list[str]) -> list[dict]:
     return out
 
 
-def _columns(experiment: str, g: dict) -> list[tuple[str, bool | None]]:
-    """The group's metric columns in :data:`METRICS` order (with any ``label.`` prefixes), then the rest."""
-    names = [k for k in g if k not in ("params", "cells", "failed", "_curves") and not k.endswith("_ci")]
+def _columns(experiment: str, gs: list[dict]) -> list[tuple[str, bool | None]]:
+    """The metric columns of every group (a group whose cells all failed has none) in :data:`METRICS`
+    order, with their ``label.`` prefixes (``gaussian.PF.rmse``), then any others."""
+    names = list(dict.fromkeys(k for g in gs for k in g if k not in ("params", "cells", "failed", "_curves")
+                               and not k.endswith("_ci")))
     out = []
     for metric, larger in METRICS[experiment]:
         out += [(k, larger) for k in names if k == metric or k.endswith("." + metric)]
     return out + [(k, None) for k in names if k not in {c for c, _ in out}]
 
 
+def _metric_value(g: dict, metric: str) -> float:
+    """A group's value of ``metric``: the metric itself, or the mean over its labelled columns (every
+    scenario × filter of an estimate cell, every method of a localize cell), NaN when it has none."""
+    vals = [g[k] for k in g if (k == metric or k.endswith("." + metric)) and not k.endswith("_ci")]
+    vals = [v for v in vals if isinstance(v, (int, float)) and not math.isnan(v)]
+    return float(np.mean(vals)) if vals else math.nan
+
+
 def rank(experiment: str, gs: list[dict]) -> list[dict]:
-    """Best first: by the first ranked metric, ties broken by the next; NaN last."""
-    if not gs:
-        return gs
-    keys = [(k, larger) for k, larger in _columns(experiment, gs[0]) if larger is not None]
+    """Best first: by the first ranked metric of :data:`METRICS` (for several labelled columns of it,
+    their mean: a swept setting that moves one filter's RMSE moves the mean by as much, the others'
+    columns being the same in every group), ties broken by the next; NaN last."""
+    keys = [(m, larger) for m, larger in METRICS[experiment] if larger is not None]
 
     def order(g):
         out = []
-        for k, larger in keys:
-            v = g.get(k, math.nan)
+        for m, larger in keys:
+            v = _metric_value(g, m)
             out += [math.isnan(v), 0.0 if math.isnan(v) else (-v if larger else v)]
         return out
     return sorted(gs, key=order)
@@ -414,7 +481,7 @@ def markdown(experiment: str, gs: list[dict], params: list[str], *, width: int =
     """The groups as a markdown table: parameters, cells, the first ``width`` metrics (mean ± 95% CI)."""
     if not gs:
         return "(no cells)"
-    metrics = [k for k, _ in _columns(experiment, gs[0])][:width]
+    metrics = [k for k, _ in _columns(experiment, gs)][:width]
     lines = ["| " + " | ".join(params + ["cells"] + metrics) + " |",
              "|" + "---|" * len(params) + "---:|" + "---:|" * len(metrics)]
     for g in gs:
@@ -539,18 +606,37 @@ def prepare(spec: Spec, out: Path, *, max_cells: int) -> list[Cell]:
         raise ConfigError(f"{spec.source}: {len(every):,} cells (grid points × draws × seeds) is more than "
                           f"--max-cells {max_cells:,}")
     check_cells(spec, every)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"--out {out}: a file, not a folder")
     stored = out / "sweep.json"
+    if out.is_dir() and not stored.exists() and any(out.iterdir()):
+        raise ConfigError(f"--out {out}: a folder that holds no sweep (no sweep.json) but other files; give "
+                          "an empty or new folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "cells").mkdir(exist_ok=True)
+    except OSError as exc:
+        raise ConfigError(f"--out {out}: cannot be made a sweep folder ({exc.strerror or exc})") from None
     canon = spec.canonical()
     if stored.exists():
-        old = json.loads(stored.read_text(encoding="utf-8"))
+        try:
+            old = json.loads(stored.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ConfigError(f"{stored}: not the spec this tool wrote ({type(exc).__name__}); move the folder "
+                              "away or give another --out") from None
+        if not isinstance(old, dict):
+            raise ConfigError(f"{stored}: not the spec this tool wrote; move the folder away or give another --out")
         changes = _spec_changes(old, canon)
         if changes:
             raise ConfigError(f"{out} holds a sweep of another spec: changed {'; '.join(changes)} (use another "
                               "--out, or the old spec to resume)")
     else:
         _write_atomic(stored, json.dumps(canon, indent=2, sort_keys=True))
-    (out / "cells").mkdir(exist_ok=True)
+    for name in ("cells", "results.parquet", "results.csv", "summary.md", "summary.rrd", "cells-rrd"):
+        path = out / name
+        if path.exists() and path.is_dir() != (name in ("cells", "cells-rrd")):
+            kind = "a file" if path.is_file() else "a folder"
+            raise ConfigError(f"{path}: {kind} where the sweep writes its {name}; move it away")
     return every
 
 
@@ -599,6 +685,29 @@ def execute(spec: Spec, out: Path, todo: list[Cell], *, backend: str, workers: i
     bar.close()
 
 
+def _end_with_parent(parent: int) -> None:
+    """A pool worker's initializer: the worker ends when the sweep's driver does, even by SIGKILL
+    (spawned workers otherwise outlive it, each holding a few hundred MB). On Linux the kernel
+    sends SIGKILL on the parent's death (``PR_SET_PDEATHSIG``); elsewhere a thread watches the
+    parent's pid."""
+    import signal
+    if sys.platform.startswith("linux"):
+        import ctypes
+        try:
+            ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:  # the driver died before the line above took effect
+        os._exit(1)
+
+    def watch():
+        while True:
+            time.sleep(1.0)
+            if os.getppid() != parent:
+                os._exit(1)
+    threading.Thread(target=watch, daemon=True, name="sweep-parent-watch").start()
+
+
 def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
@@ -606,7 +715,8 @@ def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     # spawn, not fork: a forked MuJoCo or rerun thread state is not safe to carry into a worker. The
     # executor (not multiprocessing.Pool, which respawns a worker that dies on start-up and waits
     # forever) raises BrokenProcessPool when a worker dies.
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_end_with_parent, initargs=(os.getpid(),))
     try:
         queue = iter(jobs)
         running = {pool.submit(run_cell, job) for job in itertools.islice(queue, 2 * workers)}
@@ -690,9 +800,16 @@ def sweep(spec: Spec, out: Path, *, backend: str = "process", workers: int | Non
     ids = {c.id for c in every}
     rows_by_id = load_rows(out)
     rows = [rows_by_id[c.id] for c in every if c.id in rows_by_id]
-    assert len(rows) == len(ids)
+    if len(rows) != len(ids):  # a row file removed or damaged while the sweep ran
+        missing = [c for c in every if c.id not in rows_by_id]
+        raise RuntimeError(f"{len(missing)} of {len(ids)} cells have no row in {out / 'cells'} (first: "
+                           f"{missing[0].params}, replicate {missing[0].replicate}); run the same command again")
     params = sorted(spec.grid) + sorted(spec.random)
-    parquet, csv_path = write_table(out, rows)
+    try:
+        parquet, csv_path = write_table(out, rows)
+    except OSError as exc:
+        raise SweepWriteError(f"cannot write the table in {out}: {exc.strerror or exc}; the rows are kept in "
+                              f"{out / 'cells'}, run the same command again once there is room") from None
     gs = rank(spec.experiment, groups(rows, params))
     table = markdown(spec.experiment, gs, params)
     _write_atomic(out / "summary.md", table + "\n")

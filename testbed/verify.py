@@ -19,10 +19,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sim.recording import Difference, Recording, diff, read_recording, replay
-from sim.recording.provenance import VOLATILE
+from sim.recording.provenance import VOLATILE, describe_changes, version_changes
 
 from .config import ConfigError, from_dict
-from .experiments import EXPERIMENTS
+from .experiments import EXPERIMENTS, PARTIAL_IGNORE
 from .reports import REPORT
 
 EXIT = {"ok": 0, "failed": 1, "cannot": 3}
@@ -34,6 +34,7 @@ class Verdict:
     mode: str
     message: str
     differences: list[Difference] = field(default_factory=list)
+    versions: list[str] = field(default_factory=list)  # packages recorded under another version than now
 
     def __str__(self) -> str:
         head = {"ok": "verify: OK", "failed": "verify: FAILED", "cannot": "cannot verify"}[self.status]
@@ -42,6 +43,10 @@ class Verdict:
         if len(self.differences) > 1:
             lines.append(f"  {len(self.differences) - 1} more entities differ: "
                          + ", ".join(d.entity for d in self.differences[1:6]) + (" …" if len(self.differences) > 6 else ""))
+        if self.versions:
+            why = ("the likely cause of the difference" if self.status == "failed"
+                   else "the results still match" if self.status == "ok" else "note")
+            lines.append(f"  versions: {describe_changes(self.versions)} ({why})")
         return "\n".join(lines)
 
 
@@ -61,7 +66,13 @@ def _partial(rec: Recording) -> str | None:
 
 def verify(rec: Recording, mode: str = "full", *, progress: bool = False) -> Verdict:
     """Re-run ``rec`` (``full``) or re-step its env (``actions``) and compare; ``progress`` shows
-    the re-run's bars."""
+    the re-run's bars. The verdict names the packages recorded under other versions than now."""
+    verdict = _verify(rec, mode, progress=progress)
+    verdict.versions = version_changes(rec.metadata.get("versions"))
+    return verdict
+
+
+def _verify(rec: Recording, mode: str, *, progress: bool) -> Verdict:
     if mode == "actions":
         try:
             diffs, steps = replay(rec)
@@ -87,14 +98,18 @@ def verify(rec: Recording, mode: str = "full", *, progress: bool = False) -> Ver
         return Verdict("cannot", mode, f"the run read {source}, which is not there any more")
     extra = {k: v for k, v in rec.metadata.items() if k not in (*VOLATILE, "kind", "seed", "config")}
     partial = _partial(rec)
+    data = [e for e in rec.entities if not e.startswith("/meta") and rec.table(e) is not None]
+    if not data:
+        return Verdict("cannot", mode, f"the recording is {partial or 'complete'} but holds no rows of its run to "
+                                       "compare (it stopped before anything was finished)")
     if partial and shorten is not None:
         cfg = shorten(cfg, rec)  # the re-run's own config then differs: the metadata is not compared
     with tempfile.TemporaryDirectory(prefix="testbed-verify-") as tmp:
         run(cfg, out=Path(tmp), stem="verify", metadata=extra, progress=progress)
         again = read_recording(next(Path(tmp).glob("*.rrd")))
-        ignore = (f"/{REPORT}",) + (("/meta/status", "/meta/json") if partial else ())
+        ignore = (f"/{REPORT}",) + (("/meta/status", "/meta/json", *PARTIAL_IGNORE.get(kind, ())) if partial else ())
         diffs = diff(rec, again, ignore=ignore, prefix=partial is not None)
-        rows = sum(t.num_rows for e in rec.entities if (t := rec.table(e)) is not None)
+        rows = sum(rec.table(e).num_rows for e in data)
     what = f"re-ran {kind} from the recorded config and seeds"
     if diffs:
         return Verdict("failed", mode, what, diffs)

@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import procs
 from learning import load_agent
 from sim.recording import read_recording
 from testbed.cli import main
@@ -162,8 +163,7 @@ def test_rejected_input_leaves_nothing_behind(tmp_path, args):
 
 
 def _start_learn(tmp_path, *extra):
-    return subprocess.Popen([sys.executable, "-m", "testbed.cli", "learn", "--episodes", "100000", "--quiet",
-                             "--out", str(tmp_path), *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    return procs.start("learn", "--episodes", "100000", "--quiet", "--out", tmp_path, *extra)
 
 
 def _wait_for(tmp_path, size=150_000, timeout=60.0) -> Path:

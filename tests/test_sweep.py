@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+import procs
 from testbed import sweep
 
 SPEC = """
@@ -195,8 +196,7 @@ def test_a_sweep_killed_at_any_moment_resumes_with_one_row_per_cell(tmp_path):
 
 def test_ctrl_c_keeps_the_rows_and_says_how_to_resume(tmp_path):
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "testbed.cli", "sweep", str(_spec(tmp_path)), "--out", str(out),
-                             "--workers", "2", "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = procs.start("sweep", _spec(tmp_path), "--out", out, "--workers", "2", "--quiet", text=True)
     deadline = time.time() + 120
     while time.time() < deadline and len(list((out / "cells").glob("*.json"))) < 2:
         time.sleep(0.05)

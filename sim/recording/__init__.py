@@ -24,7 +24,8 @@ Example (recording: see :class:`RecordRun`)::
 
     from sim.recording import read_recording, diff
     rec = read_recording("recordings/maze.rrd")
-    rec.scalars("/metrics/reward").to_pandas()     # step, sim_time, value
+    rec.series("/metrics/reward")                  # (steps, values) as numpy arrays
+    rec.scalars("/metrics/reward").to_pandas()     # step, sim_time, value (pip install ".[pandas]")
     diff(rec, read_recording("recordings/again.rrd"))  # [] when they hold the same data
 """
 

@@ -127,6 +127,18 @@ def _all_nan(v) -> bool:
     return bool(arr.size) and bool(np.all(np.isnan(arr)))
 
 
+def _dict_changes(a: dict, b: dict, prefix: str = "") -> list[tuple[str, object, object]]:
+    """``(dotted key, value in a, value in b)`` for every leaf where two nested dicts differ."""
+    out = []
+    for key in sorted(set(a) | set(b), key=str):
+        va, vb = a.get(key, "(missing)"), b.get(key, "(missing)")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += _dict_changes(va, vb, f"{prefix}{key}.")
+        elif va != vb:
+            out.append((f"{prefix}{key}", va, vb))
+    return out
+
+
 def diff(a, b, *, ignore: tuple[str, ...] = (), prefix: bool = False) -> list[Difference]:
     """The first difference in every entity of ``a`` and ``b`` (recordings), in entity order.
 
@@ -140,11 +152,10 @@ def diff(a, b, *, ignore: tuple[str, ...] = (), prefix: bool = False) -> list[Di
     out: list[Difference] = []
     if not skip(META_JSON) and not (prefix and not a.metadata):  # the metadata as data, less what differs between any two runs
         ma, mb = ({k: v for k, v in r.metadata.items() if k not in VOLATILE} for r in (a, b))
-        for key in sorted(set(ma) | set(mb)):
-            if ma.get(key, "(missing)") != mb.get(key, "(missing)"):
-                out.append(Difference(META_JSON, f"metadata {key}", None, None, ma.get(key, "(missing)"),
-                                      mb.get(key, "(missing)")))
-                break
+        changed = _dict_changes(ma, mb)
+        if changed:  # every differing key named, with just its two values
+            out.append(Difference(META_JSON, "metadata " + ", ".join(k for k, _, _ in changed), None, None,
+                                  {k: va for k, va, _ in changed}, {k: vb for k, _, vb in changed}))
     for entity in sorted(set(a.entities) | set(b.entities)):
         if skip(entity) or entity in (META_TEXT, META_JSON):
             continue

@@ -6,7 +6,9 @@ Recommended use::
     rec = read_recording("recordings/learn-….rrd")
     rec.metadata["config"], rec.status            # what was run, and how it ended
     rec.timelines                                  # {"step": (0, 12_345), "episode": (0, 299), …}
-    df = rec.scalars("/metrics/reward").to_pandas()  # columns step, sim_time, value
+    steps, values = rec.series("/metrics/reward")  # numpy: the step index and an (n, 1) array
+    table = rec.scalars("/metrics/reward")         # pyarrow: columns step, sim_time, value;
+    table.to_pandas()                              # as a DataFrame with pandas (the pandas extra)
     q = rec.tensor("/learning/q")                  # the last Q-table, as a numpy array
 
 It reads with ``rerun.chunk.RrdReader`` and pyarrow alone (no viewer, no query engine):
@@ -286,6 +288,8 @@ def scan(path: Path) -> Framing | None:
     writes this framing; deciding truncation here keeps the verdict the same whichever of them
     is installed (0.41 refuses a file cut inside a message, 0.46 reads it with a warning)."""
     size = path.stat().st_size
+    if size == 0:
+        return Framing(0, 0, False, "the file is empty")
     with open(path, "rb") as f:
         if f.read(3) != _MAGIC:
             return None

@@ -1,0 +1,43 @@
+"""How an experiment says it was stopped (Ctrl-C or SIGTERM) after keeping what it finished."""
+
+from __future__ import annotations
+
+import signal
+import threading
+from contextlib import contextmanager
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised by an experiment's ``run`` once what was finished is recorded; ``str(exc)`` says what
+    was kept and where, ``report`` (when there is one) is the table over the finished part, which
+    the command prints as it would a finished run's."""
+
+    def __init__(self, message: str, report: str | None = None):
+        super().__init__(message)
+        self.report = report
+
+
+@contextmanager
+def deferred():
+    """Hold Ctrl-C and SIGTERM back while a finished part is recorded and counted, so that the
+    part is kept whole or not at all; a signal that came meanwhile is acted on at the end.
+
+    The handlers are swapped rather than the signals masked: a signal mask is per thread, and
+    the process signal then goes to one of rerun's writer threads, whose C handler still has
+    Python raise KeyboardInterrupt in the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    came: list[int] = []
+    old = {s: signal.signal(s, lambda signum, frame: came.append(signum)) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        if came:
+            handler = old[came[0]]
+            if callable(handler):
+                handler(came[0], None)  # Python's own (KeyboardInterrupt) or the command's
+            elif handler == signal.SIG_DFL:
+                signal.raise_signal(came[0])
