@@ -23,9 +23,10 @@ options, and the seeds::
     epsilon = { low = 0.02, high = 0.3, log = true }
 
 Every cell — a grid point × a seed — is one run of the experiment's config. Its seed comes
-from the master seed and the cell's key (its parameters and replicate) through
-``numpy.random.SeedSequence``: a cell gives the same result bit for bit on any backend,
-with any worker count, in any order. Each finished cell's row is written atomically to
+from the master seed and the cell's replicate through ``numpy.random.SeedSequence``: every
+grid point runs on the same seeds (common random numbers), so that what differs between
+two groups is their settings, not their noise, and a cell gives the same result bit for bit
+on any backend, with any worker count, in any order, however the grid grows. Each finished cell's row is written atomically to
 ``OUT/cells/``; a sweep started again with the same spec and ``--out`` runs only the
 missing cells. The table (``results.parquet``, ``results.csv``) has one row per cell; the
 groups of cells that differ only by seed are summarised as mean ± 95% CI, best first.
@@ -209,7 +210,7 @@ class Cell:
     replicate: int
     key: str  # canonical JSON of params and replicate
     id: str  # a short hash of the key: the row's file name
-    seed: int  # from the master seed and the key
+    seed: int  # from the master seed and the replicate: the same at every grid point
 
 
 def _draws(spec: Spec) -> list[dict]:
@@ -233,7 +234,8 @@ def _draws(spec: Spec) -> list[dict]:
 
 
 def cell_seed(master: int, key: str) -> int:
-    """The cell's seed: ``SeedSequence(master, spawn_key=…)`` of the key's SHA-256 words."""
+    """A seed from ``SeedSequence(master, spawn_key=…)`` of ``key``'s SHA-256 words (a cell's key is
+    its replicate's, so grid points share their seeds)."""
     words = np.frombuffer(hashlib.sha256(key.encode()).digest()[:16], dtype=np.uint32).tolist()
     return int(np.random.SeedSequence(master, spawn_key=tuple(words)).generate_state(1)[0])
 
@@ -248,7 +250,7 @@ def cells(spec: Spec) -> list[Cell]:
             for r in spec.replicates:
                 key = json.dumps({"params": params, "replicate": r}, sort_keys=True)
                 out.append(Cell(params, r, key, hashlib.sha256(key.encode()).hexdigest()[:16],
-                                cell_seed(spec.seed, key)))
+                                cell_seed(spec.seed, json.dumps({"replicate": r}))))
     return out
 
 
@@ -311,12 +313,15 @@ def _learn_metrics(cfg, out: Path, probe_every: int) -> tuple[dict, list]:
 
 
 def _flat(rows: list[dict], keys: list[str], columns: dict[str, str]) -> dict:
-    """Several rows' metrics under ``label.metric`` (label from ``keys``): the same columns in every
-    cell of a sweep whatever it varies."""
+    """The rows' metrics under ``label.metric``, the label from the row keys ``keys`` — those a cell
+    itself runs several of (two filters, three scenarios). What the sweep varies from cell to cell is
+    a column of the table instead, so every cell of a sweep has the same metric columns."""
+    if len(rows) > 1 and not keys:
+        raise ValueError("several rows need a label")
     out = {}
     for row in rows:
         label = ".".join(str(row[k]) for k in keys if row.get(k) not in (None, ""))
-        out.update({f"{label}.{new}": row[old] for new, old in columns.items()})
+        out.update({(f"{label}.{new}" if label else new): row[old] for new, old in columns.items()})
     return out
 
 
@@ -326,17 +331,17 @@ def _experiment_metrics(experiment: str, cfg, out: Path, probe_every: int) -> tu
     if experiment == "estimate":
         from . import estimate
         result, _, _ = estimate.run(cfg, out=out, stem="cell")
-        # the count labels a column only when a cell runs several: a swept count is a column of its own
-        label = ["scenario", "filter"] + (["particles"] if len(cfg.particles) > 1 else [])
-        return _flat(result.rows, label,
+        several = {"scenario": len(cfg.scenarios), "filter": len(cfg.filters), "particles": len(cfg.particles)}
+        return _flat(result.rows, [k for k, n in several.items() if n > 1],
                      {"rmse": "pos_rmse", "vel_rmse": "vel_rmse", "nees": "nees", "nis": "nis",
                       "loglik": "loglik"}), None
     if experiment == "localize":
         from . import localize
         _, rows, _ = localize.run(cfg, out=out, stem="cell")
         rows = [r for r in rows if not r.get("note")]
-        return _flat(rows, ["method"], {"success": "success", "rmse": "rmse", "converge": "converge_median",
-                                        "heading_deg": "heading_deg"}), None
+        return _flat(rows, ["method"] if len(rows) > 1 else [],
+                     {"success": "success", "rmse": "rmse", "converge": "converge_median",
+                      "heading_deg": "heading_deg"}), None
     from . import identify
     post, comparison, _ = identify.run(cfg, out=out, stem="cell")
     s = post.summary()

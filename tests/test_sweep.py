@@ -49,11 +49,17 @@ def _table(rows):
 def test_cell_seeds_come_from_the_master_seed_and_the_key_alone(tmp_path):
     spec = sweep.load_spec(_spec(tmp_path))
     cells = sweep.cells(spec)
-    assert len(cells) == 12 and len({c.id for c in cells}) == 12 and len({c.seed for c in cells}) == 12
+    assert len(cells) == 12 and len({c.id for c in cells}) == 12
+    # common random numbers: one seed per replicate, the same at every grid point
+    by_rep = {}
+    for c in cells:
+        by_rep.setdefault(c.replicate, set()).add(c.seed)
+    assert sorted(by_rep) == [0, 1, 2] and all(len(v) == 1 for v in by_rep.values())
+    assert len({next(iter(v)) for v in by_rep.values()}) == 3
     again = {c.id: c.seed for c in reversed(sweep.cells(spec))}
     assert all(again[c.id] == c.seed for c in cells)
     c = cells[0]
-    assert c.seed == sweep.cell_seed(7, c.key) and sweep.cell_seed(8, c.key) != c.seed
+    assert c.seed == sweep.cell_seed(7, '{"replicate": 0}') and sweep.cell_seed(8, '{"replicate": 0}') != c.seed
     # a cell keeps its seed when the grid around it grows
     bigger = sweep.load_spec(_spec(tmp_path, SPEC.replace("[0.1, 0.5]", "[0.1, 0.3, 0.5]"), "b.toml"))
     seeds = {x.id: x.seed for x in sweep.cells(bigger)}
@@ -160,15 +166,169 @@ def test_a_failing_cell_is_a_row_and_the_sweep_goes_on(tmp_path, monkeypatch):
     assert retry["ran"] == 3 and retry["failed"] == 0
 
 
-def test_the_exit_code_counts_the_failed_cells(tmp_path):
-    text = SPEC.replace("seeds = 3", "seeds = 2").replace('algorithm = ["q-learning", "sarsa"]',
-                                                          '"env_kwargs.frame_skip" = [20, 0]')
-    # frame_skip = 0 passes the sweep's checks (the kwarg exists, its type is right) and fails in the env
-    res = _cli("sweep", _spec(tmp_path, text), "--out", tmp_path / "out", "--backend", "serial", "--quiet")
-    assert res.returncode == 4, res.stderr
-    assert "4 cells failed" in res.stdout and "| 0.1 | 0 | 2 (2 failed) |" in res.stdout
-    rows = sweep.load_rows(tmp_path / "out").values()
-    assert sum("frame_skip must be an integer >= 1, got 0" in r["error"] for r in rows) == 4
+def test_failed_cells_exit_1_whatever_their_number(tmp_path, monkeypatch, capsys):
+    from testbed.cli import main
+    real = sweep._experiment_metrics
+
+    def flaky(experiment, cfg, out, probe_every):
+        if cfg.alpha == 0.1:
+            raise RuntimeError("the world fell over")
+        return real(experiment, cfg, out, probe_every)
+
+    monkeypatch.setattr(sweep, "_experiment_metrics", flaky)
+    text = SPEC.replace("seeds = 3", "seeds = 2").replace('algorithm = ["q-learning", "sarsa"]', "")
+    code = main(["sweep", str(_spec(tmp_path, text)), "--out", str(tmp_path / "out"), "--backend", "serial", "--quiet"])
+    out = capsys.readouterr().out
+    # 2 failures must not read as 2 (bad usage), 3 as 3 (cannot verify): one code, the count printed
+    assert code == 1 and "2 of 4 cells failed" in out and "| 0.1 | 2 (2 failed) |" in out
+
+
+@pytest.mark.parametrize("grid, message", [
+    ("alpha = [0.1, 0.1]", "[grid] alpha lists 0.1 twice"),
+    ("alpha = [1, 1.0]", "[grid] alpha lists 1.0 twice"),
+    ('algorithm = ["sarsa", "q-learning", "sarsa"]', '[grid] algorithm lists "sarsa" twice'),
+    ('"env_kwargs.layout" = ["grid3x3", "grid3x3"]', '[grid] env_kwargs.layout lists "grid3x3" twice'),
+])
+def test_a_repeated_grid_value_is_refused(tmp_path, grid, message):
+    text = SPEC.replace('alpha = [0.1, 0.5]\nalgorithm = ["q-learning", "sarsa"]', grid)
+    out = tmp_path / "out"
+    res = _cli("sweep", _spec(tmp_path, text), "--out", out, "--quiet")
+    assert res.returncode == 2 and message in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_draws_that_repeat_are_refused(tmp_path):
+    text = SPEC + '\n[random]\ncount = 3\n"env_kwargs.slip" = [0.0, 0.1]\n'
+    res = _cli("sweep", _spec(tmp_path, text), "--out", tmp_path / "out", "--quiet")
+    assert res.returncode == 2 and "draws the same setting" in res.stderr and "slip" in res.stderr, res.stderr
+    ok = SPEC + '\n[random]\ncount = 2\ngamma = { low = 0.9, high = 0.99 }\n'
+    assert len(sweep.cells(sweep.load_spec(_spec(tmp_path, ok, "ok.toml")))) == 2 * 4 * 3
+
+
+def test_a_world_that_cannot_be_made_is_refused_before_any_cell(tmp_path):
+    text = SPEC.replace('algorithm = ["q-learning", "sarsa"]', '"env_kwargs.layout" = ["grid3x3", "nosuch"]')
+    out = tmp_path / "out"
+    res = _cli("sweep", _spec(tmp_path, text), "--out", out, "--quiet")
+    assert res.returncode == 2 and "nosuch" in res.stderr and "layout" in res.stderr, res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_an_estimate_sweep_over_particles_keeps_one_set_of_columns(tmp_path):
+    text = ('experiment = "estimate"\nseeds = 2\n[base]\nscenarios = ["outliers"]\nfilters = ["kf", "pf"]\n'
+            'seeds = 2\nsteps = 30\n[grid]\nparticles = [[20], [400]]\n')
+    res = sweep.sweep(sweep.load_spec(_spec(tmp_path, text)), tmp_path / "out", backend="serial")
+    assert res["failed"] == 0
+    metric_cols = [{k for k in r if "." in k} for r in res["rows"]]
+    assert all(c == metric_cols[0] for c in metric_cols) and "PF.rmse" in metric_cols[0]
+    assert not any("20" in k or "400" in k for k in metric_cols[0])  # the count is the particles column
+    # ranked by the PF's RMSE (the KF's is the same in both groups): 400 particles beat 20
+    assert [g["params"]["particles"] for g in res["groups"]] == [[400], [20]]
+    kf = {g["params"]["particles"][0]: g["KF.rmse"] for g in res["groups"]}
+    assert kf[20] == kf[400]
+    assert res["groups"][0]["PF.rmse"] < res["groups"][1]["PF.rmse"]
+    header = res["table"].splitlines()[0]
+    assert "KF.rmse" in header and "PF.rmse" in header and "—" not in res["table"]
+
+
+def test_a_table_keeps_its_columns_when_the_first_group_failed(tmp_path, monkeypatch):
+    real = sweep._experiment_metrics
+
+    def flaky(experiment, cfg, out, probe_every):
+        if cfg.alpha == 0.1:
+            raise RuntimeError("no")
+        return real(experiment, cfg, out, probe_every)
+    monkeypatch.setattr(sweep, "_experiment_metrics", flaky)
+    text = SPEC.replace("seeds = 3", "seeds = 1").replace('algorithm = ["q-learning", "sarsa"]', "")
+    res = sweep.sweep(sweep.load_spec(_spec(tmp_path, text)), tmp_path / "out", backend="serial")
+    header = res["table"].splitlines()[0]
+    assert "success_rate" in header and "eval_return" in header
+
+
+def test_files_the_sweep_did_not_write_are_handled(tmp_path):
+    text = SPEC.replace("seeds = 3", "seeds = 1").replace('algorithm = ["q-learning", "sarsa"]', "")
+    spec_path = _spec(tmp_path, text)
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    res = _cli("sweep", spec_path, "--out", a_file, "--quiet")
+    assert res.returncode == 2 and "a file, not a folder" in res.stderr
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    res = _cli("sweep", spec_path, "--out", other, "--quiet")
+    assert res.returncode == 2 and "holds no sweep" in res.stderr and sorted(p.name for p in other.iterdir()) == ["notes.txt"]
+    out = tmp_path / "out"
+    first = sweep.sweep(sweep.load_spec(spec_path), out, backend="serial")
+    ids = sorted(r["cell"] for r in first["rows"])
+    (out / "cells" / f"{ids[0]}.json").write_text("{not json")  # damaged: that cell runs again
+    (out / "cells" / "stranger.json").write_text(json.dumps({"cell": "elsewhere", "status": "ok"}))
+    again = sweep.sweep(sweep.load_spec(spec_path), out, backend="serial")
+    assert again["ran"] == 1 and again["cells"] == 2
+    assert _table(again["rows"]) == _table(first["rows"])
+    (out / "sweep.json").write_text("[1, 2")
+    res = _cli("sweep", spec_path, "--out", out, "--quiet")
+    assert res.returncode == 2 and "sweep.json: not the spec this tool wrote" in res.stderr
+    (out / "sweep.json").unlink()
+    (out / "sweep.json").mkdir()
+    res = _cli("sweep", spec_path, "--out", out, "--quiet")
+    assert res.returncode == 2 and "sweep.json" in res.stderr and len(res.stderr.strip().splitlines()) == 1
+
+
+def test_a_killed_driver_takes_its_workers_with_it(tmp_path):
+    import os
+    text = SPEC.replace("episodes = 30", "episodes = 3000")
+    proc = procs.start("sweep", _spec(tmp_path, text), "--out", tmp_path / "out", "--workers", "2", "--quiet")
+    try:
+        deadline = time.time() + 60
+        kids = []
+        while time.time() < deadline and len(kids) < 2:
+            out = subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout
+            kids = [int(p) for p in out.split()]
+            time.sleep(0.2)
+        time.sleep(3.0)  # the workers past their start-up, in their first cells
+        proc.kill()
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert kids
+    time.sleep(10.0)
+    alive = [k for k in kids if os.path.exists(f"/proc/{k}") and "Z" not in
+             open(f"/proc/{k}/stat").read().split(")")[-1].split()[0]]
+    assert not alive, f"workers {alive} outlived the driver"
+
+
+def test_a_resumed_cell_leaves_no_stale_recording(tmp_path):
+    spec_path = _spec(tmp_path, SPEC.replace("episodes = 30", "episodes = 60"))
+    out = tmp_path / "out"
+    proc = procs.start("sweep", spec_path, "--out", out, "--backend", "serial", "--record", "all", "--quiet")
+    deadline = time.time() + 120
+    while time.time() < deadline and len(list((out / "cells").glob("*.json"))) < 2:
+        time.sleep(0.05)
+    time.sleep(0.3)  # into the next cell, whose recording is partial
+    proc.kill()
+    proc.wait()
+    res = _cli("sweep", spec_path, "--out", out, "--backend", "serial", "--record", "all", "--quiet")
+    assert res.returncode == 0, res.stderr
+    files = sorted(p.name for p in (out / "cells-rrd").glob("*/*.rrd"))
+    assert files == ["cell.rrd"] * 12
+
+
+def test_a_full_disk_names_the_folder_and_leaves_no_temporary_file(tmp_path):
+    mnt = tmp_path / "tiny"
+    mnt.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=600k", "tmpfs", str(mnt)], capture_output=True).returncode:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        text = SPEC.replace("episodes = 30", "episodes = 20")
+        res = _cli("sweep", _spec(tmp_path, text), "--out", mnt / "out", "--backend", "serial", "--record", "all",
+                   "--quiet")
+        assert res.returncode != 0
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and str(mnt / "out") in lines[0] and "no space left" in lines[0].lower(), res.stderr
+        print(lines[0])
+        assert not [p for p in (mnt / "out").rglob("*") if p.is_file() and p.stat().st_size == 0 and "tmp" in p.name]
+    finally:
+        subprocess.run(["umount", str(mnt)], capture_output=True)
 
 
 def test_a_sweep_killed_at_any_moment_resumes_with_one_row_per_cell(tmp_path):
