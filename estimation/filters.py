@@ -4,7 +4,7 @@ Every filter of the comparison harness is a :class:`Filter`::
 
     f.predict(u)          # the known input u (None: none)
     f.update(z)           # a reading; update(None) skips a missing one, as filterpy does
-    f.x, f.P              # the estimate and its covariance
+    f.x, f.P              # the estimate and its covariance: after predict, the prediction
     f.log_likelihood      # log p(z_k | z_1:k−1) of the last update (0.0 after a skipped one)
     f.y, f.S              # the last innovation and its covariance
 
@@ -17,7 +17,9 @@ The factories set each one up for the cart (:mod:`estimation.cart`):
   are the innovation against the predictive distribution of z (its weighted mean and
   covariance over the predicted particles, plus R).
 
-The log-likelihood is computed here from ``(y, S)``: filterpy's ``log_likelihood`` property is
+Every filter checks its input the same way: a reading must hold ``dim_z`` finite numbers and an
+input one finite number, or ``ValueError`` names the filter and what is wrong (filterpy's own
+filters would take a NaN and go NaN silently). The log-likelihood is computed here from ``(y, S)``: filterpy's ``log_likelihood`` property is
 computed lazily with scipy on every read, about 70 µs each. Example::
 
     from estimation.filters import kalman
@@ -56,6 +58,33 @@ class Filter(Protocol):
     def update(self, z) -> None: ...
 
 
+def check_input(u, name: str) -> float:
+    """A known input as a float: ``None`` is 0 (no force); NaN, inf or several numbers are refused."""
+    if u is None:
+        return 0.0
+    arr = np.asarray(u, dtype=np.float64)
+    if arr.size != 1:
+        raise ValueError(f"{name}.predict: the input u must be one number, got shape {arr.shape}")
+    v = float(arr.reshape(()))
+    if not math.isfinite(v):
+        raise ValueError(f"{name}.predict: the input u must be finite, got {v}")
+    return v
+
+
+def check_reading(z, dim_z: int, name: str) -> np.ndarray:
+    """A reading as a ``(dim_z,)`` float array (a number for ``dim_z = 1``); another shape, NaN or inf
+    is refused naming the filter (a missing reading is ``update(None)``)."""
+    arr = np.asarray(z, dtype=np.float64)
+    if arr.size != dim_z or arr.ndim > 1 and arr.shape != (dim_z, 1):
+        raise ValueError(f"{name}.update: the reading z must hold {dim_z} number{'s' if dim_z > 1 else ''} "
+                         f"(the sensor's dim_z), got shape {arr.shape}")
+    arr = arr.reshape(dim_z)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name}.update: the reading z must be finite (update(None) skips a missing one), "
+                         f"got {arr.tolist()}")
+    return arr
+
+
 def innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
     """``(log N(y; 0, S), yᵀ S⁻¹ y)`` for innovation ``y`` and covariance ``S``."""
     y = np.ravel(y)
@@ -74,8 +103,8 @@ class KalmanAdapter:
     """A filterpy filter as a :class:`Filter`: ``predict``/``update`` are its own, given the
     input and measurement functions; ``update(None)`` leaves the estimate as predicted."""
 
-    def __init__(self, name: str, kf, predict, update):
-        self.name, self.kf, self._predict, self._update = name, kf, predict, update
+    def __init__(self, name: str, kf, predict, update, dim_z: int):
+        self.name, self.kf, self._predict, self._update, self.dim_z = name, kf, predict, update, dim_z
         self.log_likelihood, self.y, self.S = 0.0, None, None
 
     @property
@@ -87,13 +116,13 @@ class KalmanAdapter:
         return self.kf.P
 
     def predict(self, u=None) -> None:
-        self._predict(0.0 if u is None else u)
+        self._predict(check_input(u, self.name))
 
     def update(self, z) -> None:
         if z is None:
             self.log_likelihood, self.y, self.S = 0.0, None, None
             return
-        self._update(z)
+        self._update(check_reading(z, self.dim_z, self.name))
         self.y, self.S = np.ravel(self.kf.y).copy(), np.atleast_2d(self.kf.S).copy()
         self.log_likelihood = innovation_stats(self.y, self.S)[0]
 
@@ -104,7 +133,7 @@ def kalman(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndarra
     kf.F, kf.B, kf.Q = lin.F.copy(), lin.G.reshape(2, 1), Q.copy()
     kf.H, kf.R = sensor.H(x0), sensor.R.copy()
     kf.x, kf.P = np.array(x0, dtype=float), np.array(P0, dtype=float)
-    return KalmanAdapter("KF", kf, lambda u: kf.predict(u=np.array([u])), kf.update)
+    return KalmanAdapter("KF", kf, lambda u: kf.predict(u=np.array([u])), kf.update, sensor.dim_z)
 
 
 def extended(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray) -> KalmanAdapter:
@@ -113,7 +142,7 @@ def extended(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndar
     kf.F, kf.B, kf.Q, kf.R = lin.F.copy(), lin.G.reshape(2, 1), Q.copy(), sensor.R.copy()
     kf.x, kf.P = np.array(x0, dtype=float), np.array(P0, dtype=float)
     return KalmanAdapter("EKF", kf, lambda u: kf.predict(u=np.array([u])),
-                         lambda z: kf.update(z, HJacobian=sensor.H, Hx=sensor.h))
+                         lambda z: kf.update(z, HJacobian=sensor.H, Hx=sensor.h), sensor.dim_z)
 
 
 def unscented(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.ndarray, *,
@@ -125,7 +154,7 @@ def unscented(lin: LinearCart, sensor, Q: np.ndarray, x0: np.ndarray, P0: np.nda
                                fx=lambda x, dt, u=0.0: F @ x + G * u, hx=sensor.h)
     kf.Q, kf.R = Q.copy(), sensor.R.copy()
     kf.x, kf.P = np.array(x0, dtype=float), np.array(P0, dtype=float)
-    return KalmanAdapter("UKF", kf, lambda u: kf.predict(u=u), kf.update)
+    return KalmanAdapter("UKF", kf, lambda u: kf.predict(u=u), kf.update, sensor.dim_z)
 
 
 class ParticleAdapter:
@@ -143,19 +172,20 @@ class ParticleAdapter:
     weights = property(lambda self: self.pf.weights)
 
     def predict(self, u=None) -> None:
-        self.pf.predict(u)
+        self.pf.predict(None if u is None else check_input(u, self.name))
 
     def update(self, z) -> None:
         if z is None:
             self.pf.update(None)
             self.y = self.S = None
             return
+        z = check_reading(z, self.sensor.dim_z, self.name)
         w = self.pf.weights
         zhat = self.sensor.h(self.pf.particles)  # (N, dim_z), weights before the update
         mean = w @ zhat
         d = zhat - mean
         self.S = (d * w[:, None]).T @ d + self.sensor.R
-        self.y = np.ravel(z) - mean
+        self.y = z - mean
         self.pf.update(z)
 
 

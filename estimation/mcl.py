@@ -112,7 +112,8 @@ def kld_counts(k: np.ndarray, epsilon: float, z: float) -> np.ndarray:
     k = np.asarray(k, dtype=np.float64)
     km1 = np.maximum(k - 1.0, 1.0)
     a = 2.0 / (9.0 * km1)
-    n = np.ceil(km1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3)
+    with np.errstate(over="ignore"):  # a tiny epsilon asks for more than any count: capped, not wrapped
+        n = np.minimum(np.ceil(km1 / (2.0 * epsilon) * (1.0 - a + np.sqrt(a) * z) ** 3), 2.0 ** 62)
     return np.where(k <= 1, 1, n).astype(np.int64)
 
 

@@ -96,10 +96,29 @@ class ParticleFilter:
 
     # -- filterpy-style API ------------------------------------------------------------------
     def predict(self, u=None) -> None:
-        """Move every particle one step: ``particles = transition_fn(particles, u, rng)``."""
+        """Move every particle one step: ``particles = transition_fn(particles, u, rng)``. ``x`` and
+        ``P`` are then the prediction's (computed when first read)."""
+        if u is not None and np.asarray(u).dtype.kind in "fc" and not np.all(np.isfinite(u)):
+            raise ValueError(f"input u must be finite, got {u!r}")
         if self.lookahead is not None:
             self._prev, self._u = self.particles.copy(), u
         self.particles = self._move(self.particles, u)
+        self._stale = True
+
+    @property
+    def x(self) -> np.ndarray:
+        """The weighted mean of the cloud: the filtered estimate after ``update``, the prediction
+        after ``predict``."""
+        if self._stale:
+            self._estimate()
+        return self._x
+
+    @property
+    def P(self) -> np.ndarray:
+        """The weighted covariance of the cloud (see :attr:`x`)."""
+        if self._stale:
+            self._estimate()
+        return self._P
 
     def _move(self, particles: np.ndarray, u) -> np.ndarray:
         new = self.transition_fn(particles, u, self.rng)
@@ -206,14 +225,16 @@ class ParticleFilter:
 
     # -- estimates ---------------------------------------------------------------------------
     def _estimate(self) -> None:
+        # after an update, before any resampling: the weighted cloud's mean is the better estimate
+        self._stale = False
         w, p = self.weights, self.particles
-        self.x = x = w @ p
+        self._x = x = w @ p
         # Centre column by column into a (d, N) buffer: numpy broadcasts over an (N, 2) array's
         # short rows several times slower. The loop runs over dimensions, not particles.
         dT = self._dT
         for i in range(self.dim):
             np.subtract(p[:, i], x[i], out=dT[i])
-        self.P = np.multiply(dT, w, out=self._dwT) @ dT.T
+        self._P = np.multiply(dT, w, out=self._dwT) @ dT.T
 
     def __repr__(self) -> str:
         return (f"ParticleFilter(N={self.N}, dim={self.dim}, resample={self.resample_name!r}, "

@@ -100,7 +100,7 @@ def identify(problem: CartProblem, run: CartRun, *, n_samples: int, burn_in: int
 
     x0 = mu.copy()
     blocks = None if on_chunk is None else (lambda start, theta: on_chunk(start, *np.exp(theta).T))
-    chain = metropolis_hastings(log_post, x0, n_samples, proposal_scale=np.array([0.2, 0.1]), adapt=True,
+    chain = metropolis_hastings(log_post, x0, n_samples, proposal_scale=np.array([0.2, 0.1]), adapt=burn_in > 0,
                                 burn_in=burn_in, seed=seed, progress=progress, on_chunk=blocks)
     b, s = np.exp(chain.samples).T
     return Posterior(b, s, problem.true_model.damping, problem.sensor.sigma, chain)

@@ -214,8 +214,11 @@ class Softmax(Policy):
         allowed = np.zeros(len(q), dtype=bool)
         allowed[_allowed(len(q), mask)] = True
         z = np.where(allowed, q, -np.inf)
-        with np.errstate(over="ignore"):  # a huge gap may round to -inf: exp gives 0, as it should
-            z = (z - z[allowed].max()) / self.value  # ≤ 0: exp cannot overflow; the max gives exp(0) = 1
+        d = z - z[allowed].max()  # ≤ 0: exp cannot overflow; the max gives exp(0) = 1
+        with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            # a huge gap may round to -inf (exp gives 0, as it should); a τ decayed into the
+            # subnormals may round to 0, where the best actions must still get exp(0), not 0/0
+            z = np.where(d == 0.0, 0.0, d / self.value)
         p = np.exp(z)
         return p / p.sum()
 

@@ -110,7 +110,11 @@ def check_value(f, value, name: str) -> Any:
             raise ConfigError(f"{name} = {value!r}: expected {_type_name(m)}")
         if not value:
             raise ConfigError(f"{name}: must name at least one value" + (f" ({_allowed(m)})" if m["choices"] else ""))
-        return [_check_scalar(v, m["item"], m, name) for v in value]
+        out = [_check_scalar(v, m["item"], m, name) for v in value]
+        twice = next((v for i, v in enumerate(out) if v in out[:i]), None)
+        if twice is not None:  # a list names settings: a repeat would run twice and be pooled as two
+            raise ConfigError(f"{name} = {','.join(map(str, out))}: lists {twice} twice")
+        return out
     if m["kind"] is dict:
         if not isinstance(value, dict):
             raise ConfigError(f"{name} = {value!r}: expected a table")

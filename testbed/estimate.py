@@ -29,18 +29,19 @@ class EstimateConfig:
     scenarios: list = option(["gaussian", "outliers", "range", "mismatch"], "cart scenarios, comma-separated",
                              item=str, choices=tuple(SCENARIOS))
     filters: list = option(list(FILTERS), "filters, comma-separated", item=str, choices=FILTERS)
-    particles: list = option([1000], "particle counts for pf and apf, comma-separated", item=int, low=10)
-    seeds: int = option(10, "seeded runs per scenario", low=1)
-    steps: int = option(None, "steps per run (each scenario's own when none: 200)", kind=int, optional=True, low=2)
+    particles: list = option([1000], "particle counts for pf and apf, comma-separated", item=int, low=10, high=1_000_000)
+    seeds: int = option(10, "seeded runs per scenario", low=1, high=100_000)
+    steps: int = option(None, "steps per run (each scenario's own when none: 200)", kind=int, optional=True, low=2, high=1_000_000)
     resample: str = option("systematic", "particle filter resampling scheme", choices=tuple(SCHEMES))
-    ess_threshold: float = option(0.5, "resample when ESS < this x N", low=0.0, high=1.0)
-    cloud_every: int = option(10, "record the first seed's particle cloud every this many steps (0: never)", low=0)
+    ess_threshold: float = option(0.5, "resample when ESS < this x N (1: every step)", low=0.0, high=1.0,
+                                  low_open=True)
+    cloud_every: int = option(10, "record the first seed's particle cloud every this many steps (0: never)", low=0, high=1_000_000)
     record_seeds: int = option(None, "record the first this many seeds of each scenario (none: all)", kind=int,
-                               optional=True, low=1)
+                               optional=True, low=1, high=100_000)
     smooth: bool = option(False, "also smooth every run given the whole of it (FFBS for pf and apf, RTS for kf) "
                           "and add the smoothed position RMSE")
     format: str = option("csv", "table file format", choices=("csv", "json"))
-    seed: int = option(0, "first seed: runs use seed, seed+1, ..., seed+seeds-1", low=0)
+    seed: int = option(0, "first seed: runs use seed, seed+1, ..., seed+seeds-1", low=0, high=2**32 - 1)
 
     def check(self) -> None:
         for name in self.scenarios:

@@ -31,10 +31,11 @@ class IdentifyConfig:
 
     source: str = option(None, "an estimate recording to identify from (its first gaussian-scenario run); "
                                "none: a fresh run", kind=str, optional=True, flag="from")
-    steps: int = option(150, "steps of the fresh run", low=10)
-    samples: int = option(1500, "Metropolis-Hastings samples kept", low=10)
-    burn_in: int = option(500, "samples discarded while the proposal scale adapts", low=0)
-    seed: int = option(0, "seed of the fresh run, the chain and the comparison runs", low=0)
+    steps: int = option(150, "steps of the fresh run", low=10, high=1_000_000)
+    samples: int = option(1500, "Metropolis-Hastings samples kept", low=10, high=10_000_000)
+    burn_in: int = option(500, "samples discarded while the proposal scale adapts (0: no adaptation)", low=0,
+                          high=10_000_000)
+    seed: int = option(0, "seed of the fresh run, the chain and the comparison runs", low=0, high=2**32 - 1)
 
 
 def source_run(cfg: IdentifyConfig):

@@ -41,23 +41,23 @@ class LearnConfig:
     policy: str = option("epsilon-greedy", "behaviour policy while training", choices=POLICIES)
     epsilon: float = option(1.0, "epsilon-greedy: exploration rate at the start", low=0.0, high=1.0)
     epsilon_end: float = option(0.05, "epsilon-greedy: exploration rate after decay-episodes", low=0.0, high=1.0)
-    tau: float = option(5.0, "softmax: temperature at the start", low=0.0, low_open=True)
-    tau_end: float = option(0.1, "softmax: temperature after decay-episodes", low=0.0, low_open=True)
+    tau: float = option(5.0, "softmax: temperature at the start", low=0.0, high=1e6, low_open=True)
+    tau_end: float = option(0.1, "softmax: temperature after decay-episodes", low=0.0, high=1e6, low_open=True)
     decay: str = option("linear", "schedule of epsilon or tau over episodes", choices=DECAYS)
-    decay_episodes: int = option(150, "episodes over which epsilon or tau decays", low=1)
+    decay_episodes: int = option(150, "episodes over which epsilon or tau decays", low=1, high=10_000_000)
     alpha: float = option(0.2, "step size", low=0.0, high=1.0, low_open=True)
     gamma: float = option(0.95, "discount factor", low=0.0, high=1.0)
     omega: float = option(None, "visit-count step size alpha = 1/n^omega instead of a constant alpha",
                           kind=float, optional=True, low=0.0, high=1.0, low_open=True)
-    q_init: float = option(0.0, "initial Q-values (optimistic when high)")
+    q_init: float = option(0.0, "initial Q-values (optimistic when high)", low=-1e9, high=1e9)
     lam: float = option(0.9, "trace decay lambda of sarsa-lambda, q-lambda and true-online-sarsa", low=0.0, high=1.0)
     trace: str = option("replacing", "eligibility trace of sarsa-lambda and q-lambda (true-online-sarsa: always "
                                      "dutch)", choices=TRACES)
-    episodes: int = option(300, "training episodes", low=1)
-    eval_episodes: int = option(50, "greedy evaluation episodes after training", low=1)
+    episodes: int = option(300, "training episodes", low=1, high=10_000_000)
+    eval_episodes: int = option(50, "greedy evaluation episodes after training", low=1, high=1_000_000)
     max_steps: int = option(None, "cut episodes off after this many steps (on top of the env's TimeLimit)",
-                            kind=int, optional=True, low=1)
-    seed: int = option(0, "master seed: training resets, agent, evaluation", low=0)
+                            kind=int, optional=True, low=1, high=10_000_000)
+    seed: int = option(0, "master seed: training resets, agent, evaluation", low=0, high=2**32 - 1)
 
     def check(self) -> None:
         if self.env not in gym.registry:

@@ -28,6 +28,8 @@ from .reports import log_report
 
 #: An HMM over K cells keeps K x K transition matrices, one per action: 5 K^2 doubles.
 MAX_CELLS = 4000
+#: the most particles MCL may use (a million poses and their 8 beams: about 200 MB at a time)
+MAX_PARTICLES = 1_000_000
 
 
 @dataclass
@@ -36,36 +38,37 @@ class LocalizeConfig:
 
     layout: str = option("labyrinth", "maze layout: a shipped name, a file, or random:RxC:SEED")
     methods: list = option(list(METHODS), "methods, comma-separated", item=str, choices=METHODS)
-    seeds: int = option(5, "seeded walks; every method runs on each", low=1)
-    seed: int = option(0, "first seed: walks use seed, seed+1, ..., seed+seeds-1", low=0)
-    steps: int = option(40, "moves of each random walk", low=1)
+    seeds: int = option(5, "seeded walks; every method runs on each", low=1, high=100_000)
+    seed: int = option(0, "first seed: walks use seed, seed+1, ..., seed+seeds-1", low=0, high=2**32 - 1)
+    steps: int = option(40, "moves of each random walk", low=1, high=100_000)
     global_localization: bool = option(False, "start lost: MCL's particles (and the HMM's belief) over all "
                                        "free space; the UKF cannot, and says so", flag="global")
     kidnap: int = option(None, "carry the robot to a random cell at this step (the filters are not told)",
-                         kind=int, optional=True, low=1)
-    particles: str = option("kld", "MCL particles: a count, or kld for KLD-sampling")
+                         kind=int, optional=True, low=1, high=99_999)
+    particles: str = option("kld", "MCL particles: a count in [10, 1000000], or kld for KLD-sampling")
     sensor_model: str = option("beam", "MCL's range model", choices=SENSOR_MODELS)
     slip: float = option(0.2, "probability of veering left or right", low=0.0, high=1.0)
-    range_sigma: float = option(0.05, "true range noise: Gaussian hit sigma (m)", low=0.0)
+    range_sigma: float = option(0.05, "true range noise: Gaussian hit sigma (m)", low=0.0, high=10.0)
     range_outliers: float = option(0.02, "true range noise: each of short, max-range and random readings, "
                                    "per beam", low=0.0, high=0.3)
     sigma_hit: float = option(0.15, "sensor model's hit sigma (m), wider than the truth's: it also absorbs "
-                              "the pose's and the table's errors", low=0.0, low_open=True)
+                              "the pose's and the table's errors", low=0.001, high=10.0)
     kld_epsilon: float = option(0.05, "KLD error bound", low=0.0, high=1.0, low_open=True, high_open=True)
     kld_quantile: float = option(0.99, "KLD upper quantile (z is its normal quantile)", low=0.5, high=1.0,
                                  low_open=True, high_open=True)
-    min_particles: int = option(2000, "KLD's least particle count", low=1)
-    max_particles: int = option(100_000, "KLD's largest particle count (and a global start's)", low=1)
+    min_particles: int = option(2000, "KLD's least particle count", low=1, high=MAX_PARTICLES)
+    max_particles: int = option(100_000, "KLD's largest particle count (and a global start's)", low=1,
+                                high=MAX_PARTICLES)
     recovery: str = option("off", "augmented MCL's random-pose injection: off (as nav2's default), on, or both "
                            "(two MCL rows, for a kidnap)", choices=("off", "on", "both"))
-    alpha_slow: float = option(0.001, "recovery: long-term likelihood average rate", low=0.0, high=1.0,
-                               low_open=True)
+    alpha_slow: float = option(0.001, "recovery: long-term likelihood average rate (< alpha-fast)", low=0.0,
+                               high=1.0, low_open=True, high_open=True)
     alpha_fast: float = option(0.5, "recovery: short-term likelihood average rate (nav2 suggests 0.1 for long "
                                "runs; 40 moves need faster)", low=0.0, high=1.0, low_open=True)
     flip: float = option(0.1, "HMM's sensor model: probability that a wall bit is misread", low=0.0, high=0.5,
                          high_open=True)
     record_seeds: int = option(1, "record the full picture (clouds, rays, beliefs) of the first this many seeds",
-                               low=0)
+                               low=0, high=100_000)
 
     def check(self) -> None:
         try:
@@ -77,8 +80,8 @@ class LocalizeConfig:
                               f"{lay.n_free}x{lay.n_free} transition matrices "
                               f"({5 * lay.n_free ** 2 * 8 / 2**30:.1f} GiB), at most {MAX_CELLS} cells here "
                               f"(leave hmm out of --methods for larger mazes)")
-        if self.particles != "kld" and not (self.particles.isdigit() and int(self.particles) >= 10):
-            raise ConfigError(f"--particles = {self.particles!r}: must be an integer >= 10, or kld")
+        if self.particles != "kld" and not (self.particles.isdigit() and 10 <= int(self.particles) <= MAX_PARTICLES):
+            raise ConfigError(f"--particles = {self.particles!r}: must be an integer in [10, {MAX_PARTICLES}], or kld")
         if self.kidnap is not None and self.kidnap >= self.steps:
             raise ConfigError(f"--kidnap = {self.kidnap}: must be a step before the walk's end (< --steps "
                               f"{self.steps})")

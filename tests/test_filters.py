@@ -31,16 +31,42 @@ def test_every_filter_speaks_the_protocol_and_skips_a_missing_reading(gaussian, 
         assert f.log_likelihood == ll
     x1, P1 = f.x.copy(), f.P.copy()
     f.predict(run.controls[1])
-    if name in ("kf", "ekf", "ukf"):
-        x_pred, P_pred = f.x.copy(), f.P.copy()
+    x_pred, P_pred = f.x.copy(), f.P.copy()  # every filter's x after predict is its prediction
+    lin = problem.assumed
+    assert x_pred == pytest.approx(lin.F @ x1 + lin.G * run.controls[1], abs=2e-3)
     f.update(None)  # no reading: the prediction stands
     assert f.log_likelihood == 0.0 and f.y is None
     assert not np.allclose(f.x, x1) and f.P[0, 0] > P1[0, 0]  # moved, and less sure where
-    if name in ("kf", "ekf", "ukf"):
-        assert np.array_equal(f.x, x_pred) and np.array_equal(f.P, P_pred)
+    assert np.array_equal(f.x, x_pred) and np.array_equal(f.P, P_pred)
     f.predict(run.controls[2])
     f.update(run.measurements[2])
     assert math.isfinite(f.log_likelihood)
+
+
+@pytest.mark.parametrize("name", ["kf", "ekf", "ukf", "pf", "apf"])
+def test_every_filter_refuses_the_same_bad_input(gaussian, name):
+    """NaN or inf in a reading or an input, or a reading of the wrong size: the same refusal, naming
+    the filter and what is wrong, and the estimate untouched."""
+    problem, run = gaussian
+    f = make_filter(name, problem, run, 500)
+    f.predict(run.controls[0])
+    f.update(run.measurements[0])
+    x, P = f.x.copy(), f.P.copy()
+    label = f.name
+    for z in (np.nan, np.inf, [0.1, np.nan]):
+        with pytest.raises(ValueError, match=f"{label}.update: the reading z must"):
+            f.update(z)
+    with pytest.raises(ValueError, match=rf"{label}.update: the reading z must hold 1 number .*shape \(3,\)"):
+        f.update([0.1, 0.2, 0.3])
+    for u in (np.nan, -np.inf):
+        with pytest.raises(ValueError, match=f"{label}.predict: the input u must be finite"):
+            f.predict(u)
+    with pytest.raises(ValueError, match=f"{label}.predict: the input u must be one number"):
+        f.predict([1.0, 2.0])
+    assert np.array_equal(f.x, x) and np.array_equal(f.P, P)
+    f.update(np.array([run.measurements[1][0]]))  # a (1,) array and a plain number both pass
+    f.update(float(run.measurements[2][0]))
+    assert np.isfinite(f.x).all()
 
 
 def test_a_missing_reading_in_a_run_is_skipped_by_every_filter(gaussian):
