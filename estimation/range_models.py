@@ -4,8 +4,11 @@ Two models, one signature ``logpdf(particles, z) -> (N,)`` over poses ``(x, y, y
 robot's ``n`` readings (beam k looks along ``yaw + 2πk/n``):
 
 - :class:`LikelihoodField` (the default of nav2's AMCL): each beam's end point is looked up in
-  a distance field of the walls, p(z_k) = z_hit N(d_k; 0, σ_hit²) + z_rand / z_max; readings at
-  z_max are skipped. Cheap, and smooth in the pose.
+  a distance field of the walls (the outer wall Maze-v0 adds included), p(z_k) = z_hit N(d_k; 0,
+  σ_hit²) + z_rand / z_max; an end point beyond the outer wall scores z_rand / z_max alone, and
+  readings at z_max are skipped. Cheap, and smooth in the pose, but blind to beams that pass
+  through walls: in 1 m corridors a pose turned 90° or one cell over can score as well as the
+  truth (see the README's localisation section).
 - :class:`BeamModel`: the expected range of each beam comes from a :class:`RangeTable` cast
   once with MuJoCo's own ray casting (``mujoco.batch.Batch.ray``) on the compiled maze, and the
   reading is scored by the beam mixture of :class:`sim.range_noise.BeamNoise` — the model that
@@ -49,20 +52,21 @@ class WallMap:
         wall = np.array([[ch == "#" for ch in row] for row in lay.grid])
         self.occupied = np.kron(wall, np.ones((k, k), dtype=bool))  # row 0 is the top (largest y)
         self.height, self.width = self.occupied.shape
-        self.field = distance_transform_edt(~self.occupied) * self.resolution
+        # Maze-v0 rings every layout with an outer wall one cell thick, which a layout's own text
+        # need not hold (grid3x3 does not): the distances are taken with that ring, then cropped to
+        # the layout, so that a beam ending on the outer wall ends near a wall here too
+        ringed = np.pad(self.occupied, k, constant_values=True)
+        #: the distance field over the layout and its outer ring (``ring`` pixels wide on each side)
+        self.ringed_field = distance_transform_edt(~ringed) * self.resolution
+        self.ring = k
+        self.field = self.ringed_field[k:-k, k:-k]
         self.robot_radius = float(robot_radius)
         self.free_pixels = (self.field >= 0.5 * self.robot_radius).ravel()  # see free()
         self.range_max = math.hypot(lay.rows + 2, lay.cols + 2) * s  # Maze-v0's z_max
 
-    def pixel(self, x: np.ndarray, y: np.ndarray, *, inside: bool = True):
-        """The flat pixel index of each point, clamped to the map, and (``inside=True``) whether the
-        point is on the map. Without the mask it is the hot path of the likelihood field: truncation
-        instead of floor gives the same clamped index."""
+    def pixel(self, x: np.ndarray, y: np.ndarray):
+        """The flat pixel index of each point, clamped to the map, and whether the point is on it."""
         inv = 1.0 / self.resolution
-        if not inside:
-            col = np.clip((x * inv).astype(np.int64), 0, self.width - 1)
-            row = np.clip((self.height - 1) - (y * inv).astype(np.int64), 0, self.height - 1)
-            return row * self.width + col
         col = np.floor(np.asarray(x) * inv).astype(np.int64)
         row = self.height - 1 - np.floor(np.asarray(y) * inv).astype(np.int64)
         on = (col >= 0) & (col < self.width) & (row >= 0) & (row < self.height)
@@ -103,13 +107,25 @@ class LikelihoodField:
         self.walls, self.z_hit, self.z_rand, self.sigma_hit = walls, float(z_hit), float(z_rand), float(sigma_hit)
         self.z_max = walls.range_max
         self.angles = beam_angles(n_beams)
-        # log p of a beam ending at each pixel, computed once: an update is then one look-up per beam
-        self._log_field = np.log(self.beam_likelihood(walls.field)).ravel()
+        # log p of a beam ending at each pixel of the map and its outer ring, computed once (an update
+        # is then one look-up per beam), and last the log p of an end point beyond: z_rand alone
+        self._log_field = np.append(np.log(self.beam_likelihood(walls.ringed_field)).ravel(),
+                                    math.log(self.z_rand / self.z_max) if self.z_rand > 0 else -math.inf)
+        self._shape = walls.ringed_field.shape
 
     def beam_likelihood(self, d: np.ndarray) -> np.ndarray:
         """z_hit N(d; 0, σ_hit²) + z_rand / z_max for end-point distances ``d``."""
         sig = self.sigma_hit
         return self.z_hit * np.exp(-0.5 * (d / sig) ** 2 - 0.5 * _LOG_2PI) / sig + self.z_rand / self.z_max
+
+    def _pixel(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat indices into the ringed field; an end point beyond the ring gets the last entry."""
+        h, w = self._shape
+        inv, k = 1.0 / self.walls.resolution, self.walls.ring
+        col = np.floor(x * inv).astype(np.int64) + k
+        row = (self.walls.height - 1 + k) - np.floor(y * inv).astype(np.int64)
+        on = (col >= 0) & (col < w) & (row >= 0) & (row < h)
+        return np.where(on, row * w + col, h * w)
 
     def logpdf(self, particles: np.ndarray, z) -> np.ndarray:
         z = np.asarray(z, dtype=np.float64)
@@ -117,9 +133,7 @@ class LikelihoodField:
         # cos(yaw + a_k) from cos yaw and sin yaw: two trig calls per particle, not two per beam
         c, s = np.cos(particles[:, 2:3]), np.sin(particles[:, 2:3])
         zc, zs = z[use] * np.cos(self.angles[use]), z[use] * np.sin(self.angles[use])
-        # an end point off the map is clamped to its border, a wall: as if it hit one
-        ends = self.walls.pixel(particles[:, 0:1] + (c * zc - s * zs), particles[:, 1:2] + (s * zc + c * zs),
-                                inside=False)
+        ends = self._pixel(particles[:, 0:1] + (c * zc - s * zs), particles[:, 1:2] + (s * zc + c * zs))
         ll = self._log_field.take(ends).sum(axis=1)
         return np.where(self.walls.free(particles[:, 0], particles[:, 1]), ll, -math.inf)
 

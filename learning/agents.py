@@ -312,13 +312,16 @@ def load_agent(path: str | Path, env=None) -> TabularAgent:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: agent file not found")
+    import zipfile
+    if not zipfile.is_zipfile(path):  # an .npz is a zip archive; anything else is refused unread
+        raise ValueError(f"{path}: not a testbed agent file (not an .npz archive)")
     try:
         with np.load(path, allow_pickle=False) as f:
             arrays = {k: f[k] for k in f.files}
-    except ValueError as exc:  # numpy's words for a .npy/.npz it cannot take without pickles
-        raise ValueError(f"{path}: not a testbed agent file ({exc})") from None
+    except ValueError:  # an array of Python objects: it would need unpickling, which is never done here
+        raise ValueError(f"{path}: not a testbed agent file (it holds Python objects, not numbers)") from None
     except Exception as exc:
-        raise ValueError(f"{path}: not a testbed agent file (not an .npz archive: {type(exc).__name__})") from None
+        raise ValueError(f"{path}: not a testbed agent file (a damaged .npz archive: {type(exc).__name__})") from None
     if not isinstance(arrays, dict) or "meta" not in arrays:
         raise ValueError(f"{path}: not a testbed agent file (no 'meta' field)")
     try:

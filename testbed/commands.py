@@ -195,7 +195,10 @@ def _run_replay(args) -> int:
     _warn_truncated(rec)
     print(summarise(rec))
     if args.export is not None:
-        written = rec.export(args.export, csv=args.csv)
+        try:
+            written = rec.export(args.export, csv=args.csv)
+        except ValueError as exc:
+            raise CliError(str(exc), 2) from None
         print(f"exported {len(written)} files to {args.export}")
     if args.verify:
         verdict = verify(rec, args.mode, progress=progress_on(args))
@@ -208,11 +211,35 @@ def _setup_view(p: argparse.ArgumentParser) -> None:
     p.add_argument("file", type=Path, help="a .rrd recording")
 
 
-def viewer_command(path: Path) -> tuple[list[str], bool]:
-    """The command that opens ``path`` in the rerun viewer, and whether a screen seems available."""
+def screen() -> tuple[bool, str]:
+    """Whether a display server answers, and what was found: an X server at ``$DISPLAY`` (its
+    socket, or TCP 6000 + N for ``host:N``), a Wayland socket, or macOS."""
     import os
-    has_screen = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")) or sys.platform == "darwin"
-    return (["rerun", str(path)] if has_screen else ["rerun", "--web-viewer", str(path)]), has_screen
+    import socket
+    if sys.platform == "darwin":
+        return True, "macOS"
+    wayland = os.environ.get("WAYLAND_DISPLAY")
+    if wayland:
+        path = Path(wayland) if wayland.startswith("/") else Path(os.environ.get("XDG_RUNTIME_DIR", "/tmp")) / wayland
+        if path.exists():
+            return True, f"WAYLAND_DISPLAY={wayland}"
+    display = os.environ.get("DISPLAY")
+    if not display:
+        return False, "no screen here (DISPLAY is not set)"
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return False, f"DISPLAY={display} is not a display name"
+    try:
+        if host in ("", "unix"):
+            with socket.socket(socket.AF_UNIX) as s:
+                s.settimeout(1.0)
+                s.connect(f"/tmp/.X11-unix/X{number}")
+        else:
+            socket.create_connection((host, 6000 + int(number)), timeout=1.0).close()
+    except OSError:
+        return False, f"DISPLAY={display} is set, but no X server answers there"
+    return True, f"DISPLAY={display}"
 
 
 def _run_view(args) -> int:
@@ -220,14 +247,25 @@ def _run_view(args) -> int:
     import subprocess
     rec = _read(args.file)  # a clear error for a bad file, before anything is started
     _warn_truncated(rec)
-    cmd, has_screen = viewer_command(args.file)
+    has_screen, why = screen()
+    cmd = ["rerun", str(args.file)] if has_screen else ["rerun", "--web-viewer", str(args.file)]
     exe = shutil.which("rerun")
     if has_screen and exe:
-        subprocess.Popen([exe, *cmd[1:]], start_new_session=True)
-        print(f"opened {args.file} in the rerun viewer")
-    else:
-        why = "no screen here" if not has_screen else "the rerun command is not on PATH"
-        print(f"{why}; open it with:  {' '.join(cmd)}")
+        proc = subprocess.Popen([exe, *cmd[1:]], start_new_session=True, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE)
+        try:  # a viewer that cannot open a window ends at once: say so, rather than "opened"
+            code = proc.wait(timeout=2.0)
+        except subprocess.TimeoutExpired:
+            print(f"opened {args.file} in the rerun viewer ({why})")
+            return 0
+        import re
+        text = re.sub(r"\x1b\[[0-9;]*m", "", proc.stderr.read().decode(errors="replace"))
+        err = (text.strip().splitlines() or [""])[-1]
+        raise CliError(f"the rerun viewer exited at once (code {code}{': ' + err if err else ''}); open it with: "
+                       f"rerun --web-viewer {args.file}", 1)
+    if not exe:
+        why = "the rerun command is not on PATH"
+    print(f"{why}; open it with:  {' '.join(cmd)}")
     return 0
 
 
@@ -238,13 +276,33 @@ def _setup_plot(p: argparse.ArgumentParser) -> None:
                                                           "(default: 20)")
 
 
+def plot_path(output: Path | None, first: Path) -> Path:
+    """Where ``plot`` writes: ``-o`` as given (``.png`` added when it has no suffix), inside it
+    when it is a folder, else beside the first recording; ``CliError`` for another suffix."""
+    if output is None:
+        return first.with_suffix(".png")
+    if output.is_dir():
+        return output / first.with_suffix(".png").name
+    if output.suffix == "":
+        return output.with_suffix(".png")
+    if output.suffix.lower() != ".png":
+        raise CliError(f"-o {output}: the plot is a PNG; give a .png file or a folder", 2)
+    return output
+
+
 def _run_plot(args) -> int:
     from .plot import plot
+    if args.window < 1:
+        raise CliError(f"--window = {args.window}: must be >= 1", 2)
     recs = [_read(f) for f in args.files]
     for r in recs:
         _warn_truncated(r)
-    out = args.output or args.files[0].with_suffix(".png")
-    print(f"wrote {plot(recs, out, window=args.window)}")
+    out = plot_path(args.output, args.files[0])
+    try:
+        written = plot(recs, out, window=args.window)
+    except ValueError as exc:  # recordings that make no plot together: bad input, like a bad file
+        raise CliError(str(exc), 2) from None
+    print(f"wrote {written}")
     return 0
 
 

@@ -127,6 +127,68 @@ def test_diff_plot_and_export(learned, tmp_path):
     assert (tmp_path / "x" / "physics__qpos.parquet").exists()
 
 
+def test_plot_writes_where_it_says_and_refuses_mixed_kinds(learned, tmp_path):
+    from testbed import identify
+    out, _ = learned
+    a = sorted(out.glob("learn-*.rrd"))[0]
+    folder = tmp_path / "pics"
+    folder.mkdir()
+    res = _cli("plot", a, "-o", folder)
+    assert res.returncode == 0 and res.stdout.strip() == f"wrote {folder / a.with_suffix('.png').name}"
+    assert (folder / a.with_suffix(".png").name).read_bytes()[:4] == b"\x89PNG"
+    res = _cli("plot", a, "-o", tmp_path / "noext")
+    assert res.returncode == 0 and res.stdout.strip() == f"wrote {tmp_path / 'noext.png'}"
+    assert (tmp_path / "noext.png").exists()
+    res = _cli("plot", a, "-o", tmp_path / "x.jpg")
+    assert res.returncode == 2 and "give a .png file or a folder" in res.stderr and not (tmp_path / "x.jpg").exists()
+    ident = identify.run(identify.IdentifyConfig(steps=20, samples=20, burn_in=5), out=tmp_path, stem="id")[2]
+    res = _cli("plot", a, ident, "-o", tmp_path / "mixed.png")
+    assert res.returncode == 2 and "one kind at a time" in res.stderr and len(res.stderr.splitlines()) == 1
+    assert not (tmp_path / "mixed.png").exists()
+
+
+def test_view_with_a_display_that_nothing_serves(learned):
+    out, _ = learned
+    a = sorted(out.glob("learn-*.rrd"))[0]
+    env = {k: v for k, v in os.environ.items() if k != "WAYLAND_DISPLAY"} | {"DISPLAY": ":87"}
+    res = _cli("view", a, env=env)
+    assert res.returncode == 0 and "opened" not in res.stdout
+    assert "DISPLAY=:87 is set, but no X server answers there" in res.stdout and f"rerun --web-viewer {a}" in res.stdout
+
+
+def test_diff_names_the_config_keys_that_differ(tmp_path):
+    from testbed import learn
+    base = dict(env_kwargs={"layout": "grid3x3"}, episodes=3, eval_episodes=1)
+    a = learn.run(learn.LearnConfig(**base), out=tmp_path, stem="a")[0].recording
+    b = learn.run(learn.LearnConfig(**base, gamma=0.5, epsilon_end=0.1), out=tmp_path, stem="b")[0].recording
+    res = _cli("diff", a, b)
+    assert res.returncode == 1
+    line = next(x for x in res.stdout.splitlines() if "/meta/json" in x)
+    assert "config.epsilon_end, config.gamma" in line and "'config.gamma': 0.95" in line and "'config.gamma': 0.5" in line
+
+
+def test_verify_and_diff_name_the_versions_that_changed(learned, tmp_path):
+    import json
+
+    from rrd_edit import edit_text, rewrite
+    from sim.recording.provenance import package_versions
+    out, _ = learned
+    a = sorted(out.glob("learn-*.rrd"))[0]
+    old = tmp_path / "old.rrd"
+
+    def older(text):
+        meta = json.loads(text)
+        meta["versions"]["mujoco"] = "3.9.9"
+        return json.dumps(meta)
+    rewrite(a, old, edit_text("/meta/json", older))
+    now = package_versions()["mujoco"]
+    res = _cli("replay", old, "--verify")
+    assert res.returncode == 0 and "verify: OK" in res.stdout
+    assert f"recorded with mujoco 3.9.9, running {now} (the results still match)" in res.stdout
+    res = _cli("diff", old, a)
+    assert f"the first with mujoco 3.9.9, the second with {now}" in res.stdout
+
+
 def test_eight_concurrent_runs_get_eight_files(tmp_path):
     procs = [subprocess.Popen([sys.executable, "-m", "testbed.cli", "learn", "--env", "FrozenLake-v1", "--episodes", "30",
                                "--eval-episodes", "2", "--seed", str(i), "--quiet", "--out", str(tmp_path)],

@@ -245,9 +245,17 @@ def test_agent_files_that_are_wrong_say_which_file_and_field(tmp_path):
     garbage.write_bytes(b"not a zip file at all")
     cases.append((garbage, "bad.npz: not a testbed agent file"))
     cases.append((tmp_path / "missing.npz", "missing.npz: agent file not found"))
+    pickled = tmp_path / "p.npz"  # a .npy of Python objects, and an .npz holding one
+    np.save(pickled.with_suffix(".npy"), np.array([{"q": 1}], dtype=object), allow_pickle=True)
+    pickled.with_suffix(".npy").rename(pickled)
+    cases.append((pickled, "p.npz: not a testbed agent file .not an .npz archive"))
+    objects = tmp_path / "objects.npz"
+    np.savez(objects, meta=np.array([{"format": 2}], dtype=object))
+    cases.append((objects, "objects.npz: not a testbed agent file .it holds Python objects"))
     for file, message in cases:
-        with pytest.raises(ValueError, match=message):
+        with pytest.raises(ValueError, match=message) as info:
             load_agent(file)
+        assert "pickle" not in str(info.value).lower()  # never a hint to unpickle an unknown file
     with pytest.raises(ValueError, match="Q-table is 16 states x 4 actions, the environment has 6 x 6"):
         load_agent(path, gym.make("testbed/LostTraveller-v0"))
     with pytest.raises(ValueError, match="trained on FrozenLake-v1, used with CliffWalking"):

@@ -64,6 +64,23 @@ def test_field_terms_and_skipped_max_readings(world):
     assert kept == pytest.approx(full - one)
 
 
+def test_the_field_knows_the_outer_wall_a_layout_does_not_draw():
+    """grid3x3's text has no outer wall, Maze-v0 adds one: a point by the map's edge is near a wall,
+    and a beam ending beyond that wall scores z_rand alone (it was clamped onto the border and
+    scored as a hit, and the border as far from any wall as the centre obstacle)."""
+    walls = WallMap("grid3x3")
+    assert walls.distance(np.array([0.03]), np.array([1.5]))[0] == pytest.approx(0.025, abs=0.026)
+    assert walls.distance(np.array([1.5]), np.array([2.97]))[0] < 0.06
+    field = LikelihoodField(walls, z_hit=0.5, z_rand=0.5, sigma_hit=0.15)
+    pose = np.array([[1.5, 0.5, 0.0]])  # bottom row, facing east: 1.5 m to the outer wall
+    z = np.full(8, walls.range_max)  # every beam skipped but the one tested
+    z[0] = 1.5
+    hit = field.logpdf(pose, z)[0]
+    assert hit == pytest.approx(math.log(field.beam_likelihood(np.array(0.0))), abs=0.2)
+    z[0] = 3.0  # ends a metre beyond the outer wall: off the map
+    assert field.logpdf(pose, z)[0] == pytest.approx(math.log(0.5 / walls.range_max))
+
+
 def test_poses_inside_walls_score_minus_inf(world):
     _, walls, table = world
     inside = np.array([[0.5, 0.5, 0.0], [5.5, 5.5, 0.0]])  # the outer wall's corner, a free cell

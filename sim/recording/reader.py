@@ -163,10 +163,14 @@ class Recording:
                 if not len(hits):
                     raise KeyError(f"{_key(entity)}: no Tensor at {self.timeline_of(entity)} {at} in {self.path}")
                 row = int(hits[0])
-        tensor = col[len(col) - 1 if row is None else row].values[0]  # the row's (only) tensor: shape, names, buffer
-        buf = tensor["buffer"]  # a union over element types; its child holds the numbers, typed
-        values = buf.value.values.to_numpy(zero_copy_only=False)
-        return values.reshape(tensor["shape"].as_py())
+        return _tensor(col[len(col) - 1 if row is None else row])
+
+    def tensors(self, entity: str) -> tuple[np.ndarray, list[np.ndarray]]:
+        """``(index, [array, …])``: every ``Tensor`` logged on ``entity``'s timeline, in order."""
+        t = self.table(entity)
+        if t is None or "Tensor:data" not in t.column_names:
+            raise KeyError(f"{_key(entity)}: no Tensor rows in {self.path}")
+        return _index(t.column(self.timeline_of(entity))), [_tensor(row) for row in t.column("Tensor:data")]
 
     def text(self, entity: str) -> str | None:
         """The last text document of ``entity`` (static first)."""
@@ -205,13 +209,17 @@ class Recording:
     # -- out --------------------------------------------------------------------------------------
     def export(self, folder: str | Path, *, csv: bool = False) -> list[Path]:
         """Every temporal entity to ``folder/<entity path with / as __>.parquet`` (and ``.csv`` for
-        number series with ``csv=True``): Scalars as :meth:`scalars`, poses as translation and
-        quaternion columns, anything else as rerun's Arrow columns (Parquet only)."""
+        number series with ``csv=True``): Scalars as :meth:`scalars`; poses as translation and
+        quaternion columns; tensors as their shape and their values (a list of numbers per row, since
+        rerun's typed buffer is a union Parquet cannot hold); anything else as rerun's Arrow columns,
+        with any union left in them as JSON text. ``ValueError`` naming the folder when it cannot
+        be written; nothing is written then."""
         import pyarrow.csv as pcsv
         import pyarrow.parquet as pq
         folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        written = []
+        if folder.exists() and not folder.is_dir():
+            raise ValueError(f"--export {folder}: a file, not a folder")
+        tables = []
         for entity in self.entities:
             t = self.table(entity)
             if t is None:
@@ -223,15 +231,52 @@ class Recording:
                 idx, trans, quat = self.poses(entity)
                 out = pa.table({self.timeline_of(entity): idx, **{k: trans[:, j] for j, k in enumerate("xyz")},
                                 **{f"q{k}": quat[:, j] for j, k in enumerate("xyzw")}})
+            elif "Tensor:data" in t.column_names:
+                idx, arrays = self.tensors(entity)
+                out, flat = pa.table({self.timeline_of(entity): idx,
+                                      "shape": pa.array([list(a.shape) for a in arrays], type=pa.list_(pa.int64())),
+                                      "values": pa.array([a.ravel().astype(np.float64) for a in arrays],
+                                                         type=pa.list_(pa.float64()))}), False
             else:
                 out, flat = t.drop_columns([ROW_ID]), False
-            stem = entity.strip("/").replace("/", "__")
+                out = pa.table({c: _parquet_safe(out.column(c)) for c in out.column_names})
+            tables.append((entity.strip("/").replace("/", "__"), out, flat))
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise ValueError(f"--export {folder}: cannot be made ({exc.strerror or exc})") from None
+        written = []
+        for stem, out, flat in tables:
             pq.write_table(out, folder / f"{stem}.parquet")
             written.append(folder / f"{stem}.parquet")
             if csv and flat:
                 pcsv.write_csv(out, folder / f"{stem}.csv")
                 written.append(folder / f"{stem}.csv")
         return written
+
+
+def _tensor(row) -> np.ndarray:
+    """One ``Tensor:data`` row as an array: the row's (only) tensor holds its shape and a buffer, a
+    union over element types whose active child holds the numbers, typed."""
+    tensor = row.values[0]
+    return tensor["buffer"].value.values.to_numpy(zero_copy_only=False).reshape(tensor["shape"].as_py())
+
+
+def _has_union(t: pa.DataType) -> bool:
+    if pa.types.is_union(t):
+        return True
+    if pa.types.is_struct(t):
+        return any(_has_union(f.type) for f in t)
+    if pa.types.is_list(t) or pa.types.is_large_list(t) or pa.types.is_fixed_size_list(t):
+        return _has_union(t.value_type)
+    return False
+
+
+def _parquet_safe(col):
+    """A column Parquet can hold: as it is, or (a union inside) each row as JSON text."""
+    if not _has_union(col.type):
+        return col
+    return pa.array([None if v is None else json.dumps(v, default=str) for v in col.to_pylist()], type=pa.string())
 
 
 def _ordered(timelines) -> list[str]:
