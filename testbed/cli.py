@@ -8,10 +8,13 @@ shows the traceback instead. Ctrl-C and SIGTERM stop a run with what was recorde
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
 from pathlib import Path
+
+from sim.recording.writer import OutputFolderError
 
 from . import commands
 from .config import ConfigError
@@ -42,6 +45,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def check_out(out: Path) -> None:
+    """``--out`` must be a folder, or a path where one can be made; checked before anything runs."""
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out}: a file, not a folder", 2)
+    parent = next((p for p in [out, *out.parents] if p.exists()), Path("."))
+    if not parent.is_dir():
+        raise CliError(f"--out {out}: {parent} is a file, not a folder", 2)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise CliError(f"--out {out}: {parent} cannot be written", 2)
+
+
 def _terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C, so open recordings are closed
     raise KeyboardInterrupt
 
@@ -54,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
     try:
+        out = getattr(args, "out", None)
+        if out is not None and args.command in commands.WRITES:
+            check_out(out)
         return int(args.run(args) or 0)
     except KeyboardInterrupt as exc:
         if getattr(exc, "report", None):  # the table over what was finished
@@ -66,7 +83,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         if isinstance(exc, CliError):
             code = exc.code
-        elif isinstance(exc, ConfigError):
+        elif isinstance(exc, (ConfigError, OutputFolderError)):
             code = 2
         else:
             code = 1

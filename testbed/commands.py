@@ -133,6 +133,7 @@ def learn_config(args) -> learn.LearnConfig:
 
 def _run_learn(args) -> int:
     cfg = learn_config(args)
+    learn.check_world(cfg)  # a world that cannot be made is refused before anything is said or written
     note(args, f"training {', '.join(cfg.algorithm)} on {cfg.env} {cfg.env_kwargs or ''} for {cfg.episodes} episodes")
     runs = learn.run(cfg, out=args.out, stem=f"learn-{stamp()}", progress=progress_on(args))
     print(learn.table(runs))

@@ -32,9 +32,10 @@ Example (recording: see :class:`RecordRun`)::
 from .diff import Difference, diff
 from .reader import Recording, RecordingError, read_recording
 from .scene import body_entity, geom_archetype, log_world, moving_bodies
-from .writer import Recorder, RecordingWriteError, StepTable, claim_path
+from .writer import OutputFolderError, Recorder, RecordingWriteError, StepTable, claim_path
 from .wrapper import EnvRun, RecordRun, read_env_run, replay
 
-__all__ = ["Difference", "EnvRun", "Recorder", "RecordRun", "Recording", "RecordingError", "RecordingWriteError",
+__all__ = ["Difference", "EnvRun", "OutputFolderError", "Recorder", "RecordRun", "Recording", "RecordingError",
+           "RecordingWriteError",
            "StepTable", "body_entity", "claim_path", "diff", "geom_archetype", "log_world", "moving_bodies",
            "read_env_run", "read_recording", "replay"]

@@ -329,7 +329,7 @@ _TRAILER_MAGIC = b"RRF2FOOT"
 
 def scan(path: Path) -> Framing | None:
     """The framing of ``path`` (see :class:`Framing`); None when it does not start as an ``.rrd``
-    stream, which rerun then reports in its own words. Every rerun version this project allows
+    stream. Every rerun version this project allows
     writes this framing; deciding truncation here keeps the verdict the same whichever of them
     is installed (0.41 refuses a file cut inside a message, 0.46 reads it with a warning)."""
     size = path.stat().st_size
@@ -416,9 +416,11 @@ def read_recording(path: str | Path) -> Recording:
         framing = scan(path)
     except OSError as exc:
         raise RecordingError(f"{path}: cannot be read ({exc.strerror or exc})") from None
-    damage = framing.damage if framing is not None else None
+    if framing is None:
+        raise RecordingError(f"{path}: not a rerun recording (it does not start with the .rrd header)")
+    damage = framing.damage
     truncated = damage is not None
-    if framing is not None and framing.good <= _STREAM_HEADER:
+    if framing.good <= _STREAM_HEADER:
         raise RecordingError(f"{path}: the recording holds no data" + (f" ({damage})" if damage else ""))
     try:
         if not truncated:
@@ -433,8 +435,7 @@ def read_recording(path: str | Path) -> Recording:
             raise RecordingError(f"{path}: not a readable rerun recording: {damage}, and the part before is "
                                  f"damaged too ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
         raise _not_readable(path, exc) from None
-    if framing is not None:
-        complete = framing.complete
+    complete = framing.complete
     chunks = [c for c in chunks if not c[0].startswith("/__")]  # rerun's own properties
     if not chunks:
         raise RecordingError(f"{path}: the recording holds no data" + (f" ({damage})" if damage else ""))

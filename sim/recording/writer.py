@@ -35,6 +35,10 @@ FLUSH_TIMEOUT_S = 120.0
 DISK_MARGIN = 1 << 20
 
 
+class OutputFolderError(ValueError):
+    """The folder a recording should go into cannot hold one (a file, read-only, not there)."""
+
+
 class RecordingWriteError(RuntimeError):
     """The recording could not be written (disk full, folder gone, writer stopped)."""
 
@@ -44,14 +48,14 @@ def claim_path(folder: str | Path, stem: str, suffix: str = ".rrd", *, also: tup
 
     ``O_CREAT | O_EXCL`` is atomic, so any number of processes started together into one
     folder get distinct files. ``also`` names sibling suffixes (``".npz"``) that must not
-    exist yet either; the claimant of the ``.rrd`` owns them. ``ValueError`` when nothing
-    can be written in ``folder``.
+    exist yet either; the claimant of the ``.rrd`` owns them. :class:`OutputFolderError` (a
+    ``ValueError``) when nothing can be written in ``folder``.
     """
     folder = Path(folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise ValueError(f"cannot write recordings to {folder}: {exc.strerror or exc}") from None
+        raise OutputFolderError(f"cannot write recordings to {folder}: {exc.strerror or exc}") from None
     k = 1
     while True:
         name = stem if k == 1 else f"{stem}-{k}"
@@ -64,7 +68,7 @@ def claim_path(folder: str | Path, stem: str, suffix: str = ".rrd", *, also: tup
         except FileExistsError:
             continue
         except OSError as exc:
-            raise ValueError(f"cannot write recordings to {folder}: {exc.strerror or exc}") from None
+            raise OutputFolderError(f"cannot write recordings to {folder}: {exc.strerror or exc}") from None
         os.close(fd)
         return path
 
