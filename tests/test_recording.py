@@ -156,13 +156,17 @@ def test_unwritable_folder_fails_before_the_run(tmp_path):
 def test_garbage_and_missing_files(tmp_path):
     garbage = tmp_path / "g.rrd"
     garbage.write_bytes(b"this is not a recording" * 10)
-    with pytest.raises(RecordingError, match="g.rrd: not a readable rerun recording"):
+    with pytest.raises(RecordingError, match=r"g.rrd: not a rerun recording \(it does not start with the .rrd header\)"):
         read_recording(garbage)
+    header_only = tmp_path / "h.rrd"  # the magic, then nonsense: a message longer than the file
+    header_only.write_bytes(b"RRF2" + b"\x00" * 8 + b"\x02\x00\x00\x00\x00\x00\x00\x00" + b"\xff" * 40)
+    with pytest.raises(RecordingError, match="h.rrd: the recording holds no data .the file ends inside a message"):
+        read_recording(header_only)
     with pytest.raises(RecordingError, match="no such recording"):
         read_recording(tmp_path / "missing.rrd")
     empty = tmp_path / "e.rrd"
     empty.write_bytes(b"")
-    with pytest.raises(RecordingError, match="e.rrd"):
+    with pytest.raises(RecordingError, match=r"e.rrd: the recording holds no data \(the file is empty\)"):
         read_recording(empty)
 
 
