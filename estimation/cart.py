@@ -60,6 +60,8 @@ def cart_mass_damping(model: mujoco.MjModel) -> tuple[float, float]:
 def linear_cart(model: mujoco.MjModel, frame_skip: int, *, damping: float | None = None,
                 mass: float | None = None) -> LinearCart:
     """The exact discrete model of ``frame_skip`` physics steps (optionally with assumed mass/damping)."""
+    if frame_skip < 1:  # zero physics steps would be the identity, not a model of the cart
+        raise ValueError(f"frame_skip must be >= 1, got {frame_skip}")
     m0, b0 = cart_mass_damping(model)
     m = m0 if mass is None else float(mass)
     b = b0 if damping is None else float(damping)
@@ -87,6 +89,11 @@ class Scenario:
     control_period: float = 4.0  # s
     disturbance_std: float = 0.5  # N
     x0_std: tuple[float, float] = (0.1, 0.1)  # prior std of position and velocity (mean 0)
+
+    def __post_init__(self):
+        for name in ("steps", "frame_skip"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"scenario {self.name!r}: {name} must be >= 1, got {getattr(self, name)}")
 
 
 SCENARIOS = {
@@ -148,7 +155,10 @@ class CartProblem:
             object.__setattr__(self, name, value)  # a frozen dataclass sets its derived fields once, here
 
     def simulate(self, seeds: list[int]) -> list[CartRun]:
-        """Truth for every seed in one ``mujoco.rollout`` batch, then each seed's readings."""
+        """Truth for every seed in one ``mujoco.rollout`` batch, then each seed's readings (no seeds:
+        no runs)."""
+        if len(seeds) == 0:  # mujoco.rollout crashes the interpreter on a batch of no states
+            return []
         sc, m = self.scenario, self.model
         T, fs = sc.steps, sc.frame_skip
         t = np.arange(T) * sc.frame_skip * m.opt.timestep

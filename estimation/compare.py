@@ -105,6 +105,8 @@ class CloudKeeper:
     ``(step, particles, weights)`` — a collector in the style of the particles package."""
 
     def __init__(self, every: int):
+        if int(every) < 1:
+            raise ValueError(f"every must be >= 1 (steps between kept clouds), got {every}")
         self.every, self.clouds = int(every), []
 
     def __call__(self, k: int, f) -> None:
@@ -121,6 +123,8 @@ def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int =
     """Filter one run through the :class:`~estimation.filters.Filter` protocol alone. A reading
     that is NaN (missing) is passed as ``update(None)``. ``on_step(k, f)`` is called after each
     step; ``keep_clouds=k`` keeps a particle filter's cloud every k steps (for recordings)."""
+    if len(run.truth) < 1:  # the RMSEs over no steps would be NaN
+        raise ValueError(f"run must have at least one step, got seed {run.seed} with none")
     f = make_filter(name, problem, run, n_particles, **pf_kwargs)
     clouds = CloudKeeper(keep_clouds) if keep_clouds and name in PARTICLE_FILTERS else None
     if clouds is not None:
@@ -160,6 +164,8 @@ def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int =
 
 def chi2_band(dof_per_run: int, runs: int) -> tuple[float, float]:
     """95% band for the average of ``runs`` χ²(dof_per_run) variables."""
+    if dof_per_run < 1 or runs < 1:
+        raise ValueError(f"dof_per_run and runs must be >= 1, got {dof_per_run} and {runs}")
     n = dof_per_run * runs
     return float(chi2.ppf(0.025, n) / runs), float(chi2.ppf(0.975, n) / runs)
 
@@ -173,6 +179,8 @@ def _mean_ci(v: np.ndarray) -> tuple[float, float]:
 def summarise(traces: list[FilterTrace]) -> dict:
     """One table row from the traces of one (scenario, filter, N) over seeds."""
     M = len(traces)
+    if M < 1:
+        raise ValueError("traces must hold at least one trace, got none")
     nees = np.stack([t.nees for t in traces]).mean(axis=0)  # run-average at each step
     nis = np.nanmean(np.stack([t.nis for t in traces]), axis=0)  # NaN: a step with no reading
     nees_band, nis_band = chi2_band(2, M), chi2_band(1, M)
@@ -250,6 +258,9 @@ def compare(scenarios: Iterable[str] = ("gaussian", "outliers", "range", "mismat
     for n in particles:
         if int(n) < 1:
             raise ValueError(f"particle counts must be >= 1, got {n}")
+    pfs = [f for f in filters if f in PARTICLE_FILTERS]
+    if pfs and len(particles) == 0:  # else the particle filters would silently not run
+        raise ValueError(f"particles must name at least one count to run {', '.join(pfs)}, got none")
     jobs: dict[str, list] = {}
     problems = {}
     for name in scenarios:

@@ -93,6 +93,10 @@ def innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float]:
         nis = v * v / s
         return -0.5 * (nis + math.log(s) + _LOG_2PI), nis
     S = np.atleast_2d(S)
+    if y.size == 0:  # a missing reading has no innovation: update(None)
+        raise ValueError(f"innovation_stats: y must hold at least one number, got shape {y.shape}")
+    if S.shape != (y.size, y.size):
+        raise ValueError(f"innovation_stats: S must be ({y.size}, {y.size}) like y, got shape {S.shape}")
     sol = np.linalg.solve(S, y)
     nis = float(y @ sol)
     _, logdet = np.linalg.slogdet(S)
@@ -194,6 +198,8 @@ def particle(lin: LinearCart, sensor, disturbance_std: float, x0: np.ndarray, P0
              roughening: float = 0.0, auxiliary: bool = False) -> ParticleAdapter:
     """The bootstrap (or, with ``auxiliary``, Pitt–Shephard auxiliary) particle filter for the
     cart: x' = F x + G (u + w), w ~ N(0, disturbance_std²), N particles from N(x0, P0)."""
+    if int(n) < 1:
+        raise ValueError(f"n (the number of particles) must be >= 1, got {n}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     F_T, G, sw = lin.F.T.copy(), lin.G.copy(), float(disturbance_std)
     init = rng.multivariate_normal(x0, P0, size=n)

@@ -57,8 +57,8 @@ def check_hmm(pi, A, B, obs=None) -> tuple[np.ndarray, np.ndarray, np.ndarray, n
     K = pi.size
     if A.shape[-2:] != (K, K) or A.ndim not in (2, 3):
         raise ValueError(f"A must be (K, K) = ({K}, {K}) or (T-1, K, K), got shape {A.shape}")
-    if B.ndim != 2 or B.shape[0] != K:
-        raise ValueError(f"B must be (K, M) with K = {K}, got shape {B.shape}")
+    if B.ndim != 2 or B.shape[0] != K or B.shape[1] < 1:
+        raise ValueError(f"B must be (K, M) with K = {K} and M >= 1, got shape {B.shape}")
     _stochastic("pi", pi[None, :])
     _stochastic("A", A)
     _stochastic("B", B)
@@ -267,7 +267,10 @@ def backward(A, B, obs) -> np.ndarray:
     """Backward messages: ``beta[t, i]`` ∝ P(obs_t+1..T−1 | state_t = i); each row rescaled
     (the scale cancels in every posterior). ``ValueError`` when what follows some step is
     impossible from every state."""
-    K = np.asarray(B).shape[0]
+    B = np.asarray(B, dtype=np.float64)
+    if B.ndim != 2 or B.shape[0] < 1:  # K comes from B here: the uniform pi below needs K >= 1
+        raise ValueError(f"B must be a (K, M) matrix with K >= 1, got shape {B.shape}")
+    K = B.shape[0]
     _, A, B, obs = check_hmm(np.full(K, 1.0 / K), A, B, obs)
     return _backward_rows(A, _emissions(B, obs))
 

@@ -40,6 +40,8 @@ def read_symbol(obs: np.ndarray, cell_size: float = 1.0, threshold: float = 0.75
     """The 4-bit symbol from a ``Maze-v0`` observation ``[x, y, vx, vy, yaw, ranges…]``."""
     yaw, ranges = float(obs[4]), np.asarray(obs[5:])
     n = ranges.size
+    if n == 0:
+        raise ValueError(f"obs must hold at least one range after [x, y, vx, vy, yaw], got {len(obs)} values")
     bits = 0
     for i, d in enumerate(DIRECTIONS):
         k = int(round((_HEADING[d] - yaw) / (2 * math.pi / n))) % n
@@ -138,6 +140,8 @@ def localize(layout: str | Layout, *, slip: float, flip: float, steps: int, seed
 
 def belief_image(layout: Layout, belief: np.ndarray, true_cell: int | None = None, scale: int = 12) -> np.ndarray:
     """An RGB picture of a belief over the free cells: walls grey, belief white → red, the truth outlined."""
+    if np.shape(belief) != (layout.n_free,):
+        raise ValueError(f"belief must have one entry per free cell, shape ({layout.n_free},), got {np.shape(belief)}")
     img = np.full((layout.rows, layout.cols, 3), 70, dtype=np.uint8)
     b = belief / belief.max() if belief.max() > 0 else belief
     for cell in layout.free_cells:

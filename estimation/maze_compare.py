@@ -106,6 +106,8 @@ def open_moves(obs: np.ndarray, cell_size: float, threshold: float = 0.75) -> li
     nearest that compass direction reads more than ``threshold`` of a cell."""
     yaw, ranges = float(obs[4]), obs[5:]
     n = len(ranges)
+    if n == 0:
+        raise ValueError(f"obs must hold at least one range after [x, y, vx, vy, yaw], got {len(obs)} values")
     out = []
     for a, heading in ((1, 0.5 * math.pi), (2, 0.0), (3, -0.5 * math.pi), (4, math.pi)):
         k = int(round((heading - yaw) / (2.0 * math.pi / n))) % n
@@ -124,6 +126,8 @@ def walk(setup: MazeSetup, *, steps: int, seed: int, kidnap: int | None = None, 
     picks any of the four, walls included."""
     if policy not in WALKS:
         raise ValueError(f"policy must be one of {', '.join(WALKS)}, got {policy!r}")
+    if steps < 0:  # steps = 0 is the start alone, a walk of one pose
+        raise ValueError(f"steps must be >= 0, got {steps}")
     env = env if env is not None else setup.env
     lay = setup.lay
     rng = np.random.default_rng(seed)
@@ -298,6 +302,8 @@ def score(w: Walk, track: Track, *, tail: int = 10, within: int = 40) -> Score:
     """Success: within half a cell of the truth for the last ``tail`` steps of the walk (of the
     stretch before a kidnap for ``converged``; after it for ``recovered``, which must also come
     within ``within`` moves of the kidnap)."""
+    if tail < 1:  # success over no steps would hold for any track
+        raise ValueError(f"tail must be >= 1, got {tail}")
     half = 0.5 * w.cell_size
     err = np.hypot(*(track.poses[:, :2] - w.poses[:, :2]).T)
     T1 = len(err)
@@ -347,6 +353,8 @@ def _ci95(values: np.ndarray) -> float:
 def summarise(method: str, walks: list, tracks: list, scores: list, *, global_: bool) -> dict:
     """A method's row: success rate; median steps to converge; RMSE after converging (mean over the
     seeds that converged, 95% CI); heading error (degrees); particles used; ms per step; recovery."""
+    if not walks:  # no tracks either, and not because the method cannot run here
+        raise ValueError("walks must hold at least one walk, got none")
     if not tracks:  # the method cannot run in this setting (the UKF, globally)
         return {"method": method, "note": "cannot localise globally (one Gaussian, one hypothesis)"}
     conv = np.array([s.converged for s in scores if s.converged is not None], dtype=float)

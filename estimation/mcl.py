@@ -180,7 +180,11 @@ class MCL:
         self.resample_name = resample
         # with KLD, predict() resamples every step; the filter's own ESS rule then never fires
         self.ess_threshold = 1e-12 if kld is not None else ess_threshold
+        if init is None and n < 1:  # name the argument given, not the particle filter's
+            raise ValueError(f"n must be >= 1, got {n}")
         particles = walls.sample_free(n, rng) if init is None else np.array(init, dtype=np.float64)
+        if init is not None and (particles.ndim != 2 or len(particles) < 1):
+            raise ValueError(f"init must be an (N, 3) array of poses with N >= 1, got shape {particles.shape}")
         self.pf = self._filter(particles)
         self.log_w_slow = self.log_w_fast = None
         self.injected = 0  # random poses injected at the last update

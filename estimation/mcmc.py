@@ -38,6 +38,11 @@ class MCMCResult:
     scale: float | None = None  # the random walk's final scale
     log_density: np.ndarray | None = None  # log p at each kept sample
 
+    def __post_init__(self):
+        if np.ndim(self.samples) != 2 or len(self.samples) < 1:  # else mean is NaN and interval fails
+            raise ValueError(f"samples must be an (n_samples, d) array with n_samples >= 1, got shape "
+                             f"{np.shape(self.samples)}")
+
     @property
     def mean(self) -> np.ndarray:
         return self.samples.mean(axis=0)
@@ -50,6 +55,8 @@ class MCMCResult:
 
 def target_acceptance(d: int) -> float:
     """Efficient random-walk acceptance: 0.44 in 1-D falling to 0.234 in high dimension."""
+    if d < 1:
+        raise ValueError(f"d (the dimension) must be >= 1, got {d}")
     return 0.44 if d == 1 else 0.234 + (0.44 - 0.234) / d
 
 
@@ -67,6 +74,8 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
     before the chain ends."""
     x = np.atleast_1d(np.asarray(x0, dtype=np.float64)).copy()
     d = x.size
+    if d < 1:
+        raise ValueError(f"x0 must hold at least one component, got shape {np.shape(x0)}")
     if n_samples < 1 or burn_in < 0:
         raise ValueError(f"n_samples must be >= 1 and burn_in >= 0, got {n_samples} and {burn_in}")
     if chunk < 1:
@@ -122,6 +131,8 @@ def gibbs(conditionals: Sequence[Callable[[np.ndarray, np.random.Generator], flo
           burn_in: int = 0, seed: int | np.random.Generator | None = None) -> MCMCResult:
     """Systematic-scan Gibbs: each sweep draws every component from its full conditional."""
     x = np.atleast_1d(np.asarray(x0, dtype=np.float64)).copy()
+    if x.size < 1:
+        raise ValueError(f"x0 must hold at least one component, got shape {np.shape(x0)}")
     if len(conditionals) != x.size:
         raise ValueError(f"need one conditional per component: {x.size} components, {len(conditionals)} given")
     if n_samples < 1 or burn_in < 0:
@@ -136,9 +147,16 @@ def gibbs(conditionals: Sequence[Callable[[np.ndarray, np.random.Generator], flo
     return MCMCResult(out, float("nan"))
 
 
+def _chain(chain) -> np.ndarray:
+    x = np.asarray(chain, dtype=np.float64)
+    if x.ndim != 1 or x.size < 1:  # no samples: no variance to normalise by, no lag to sum over
+        raise ValueError(f"chain must be a non-empty 1-D array, got shape {x.shape}")
+    return x
+
+
 def autocorrelation(chain: np.ndarray) -> np.ndarray:
     """Normalised autocorrelation of a 1-D chain at every lag (via FFT)."""
-    x = np.asarray(chain, dtype=np.float64) - np.mean(chain)
+    x = _chain(chain) - np.mean(chain)
     n = x.size
     f = np.fft.rfft(x, n=2 * n)
     acf = np.fft.irfft(f * np.conj(f))[:n]
@@ -161,8 +179,8 @@ def effective_sample_size(chain: np.ndarray) -> float:
 def split_rhat(chains: np.ndarray) -> float:
     """Split-R̂ (Gelman et al.) of ``(m, n)`` chains: each chain halved, then between/within variance."""
     chains = np.asarray(chains, dtype=np.float64)
-    if chains.ndim != 2 or chains.shape[1] < 4:
-        raise ValueError(f"chains must be (m, n) with n >= 4, got shape {chains.shape}")
+    if chains.ndim != 2 or chains.shape[0] < 1 or chains.shape[1] < 4:
+        raise ValueError(f"chains must be (m, n) with m >= 1 and n >= 4, got shape {chains.shape}")
     half = chains.shape[1] // 2
     parts = np.concatenate([chains[:, :half], chains[:, half:2 * half]])
     n = parts.shape[1]

@@ -58,8 +58,8 @@ class ParticleFilter:
         particles = np.array(particles, dtype=np.float64)
         if particles.ndim == 1:
             particles = particles[:, None]
-        if particles.ndim != 2 or particles.shape[0] < 1:
-            raise ValueError(f"particles must be an (N, d) array with N >= 1, got shape {particles.shape}")
+        if particles.ndim != 2 or particles.shape[0] < 1 or particles.shape[1] < 1:
+            raise ValueError(f"particles must be an (N, d) array with N >= 1 and d >= 1, got shape {particles.shape}")
         if not np.all(np.isfinite(particles)):
             raise ValueError("particles must be finite")
         if not (isinstance(ess_threshold, (int, float)) and 0.0 < ess_threshold <= 1.0):

@@ -37,7 +37,18 @@ _LOG_2PI = math.log(2.0 * math.pi)
 
 
 def beam_angles(n: int) -> np.ndarray:
+    """The ``n`` beams' angles from the robot's heading, 2πk/n (none for n = 0)."""
     return 2.0 * math.pi * np.arange(n) / n
+
+
+def _check_beams(n_beams: int) -> None:
+    if n_beams < 1:
+        raise ValueError(f"n_beams must be >= 1, got {n_beams}")
+
+
+def _bad_reading(z: np.ndarray, n: int) -> ValueError:
+    # an empty reading would score every pose alike, and a single range would be broadcast over all beams
+    return ValueError(f"z must hold one range per beam, shape ({n},), got shape {z.shape}")
 
 
 class WallMap:
@@ -83,7 +94,9 @@ class WallMap:
         return inside & self.free_pixels.take(i)
 
     def sample_free(self, n: int, seed: int | np.random.Generator | None = None) -> np.ndarray:
-        """``n`` poses uniform over the free cells (their inner 60%), with uniform yaw."""
+        """``n`` poses uniform over the free cells (their inner 60%), with uniform yaw (``(0, 3)`` for n = 0)."""
+        if n < 0:
+            raise ValueError(f"n must be >= 0, got {n}")
         rng = np.random.default_rng(seed)  # a Generator is used as it is
         lay = self.layout
         cells = np.array(lay.free_cells)
@@ -104,6 +117,7 @@ class LikelihoodField:
                 raise ValueError(f"{name} must be in [0, 1], got {v!r}")
         if not (sigma_hit > 0 and math.isfinite(sigma_hit)):
             raise ValueError(f"sigma_hit must be a number > 0, got {sigma_hit!r}")
+        _check_beams(n_beams)
         self.walls, self.z_hit, self.z_rand, self.sigma_hit = walls, float(z_hit), float(z_rand), float(sigma_hit)
         self.z_max = walls.range_max
         self.angles = beam_angles(n_beams)
@@ -129,6 +143,8 @@ class LikelihoodField:
 
     def logpdf(self, particles: np.ndarray, z) -> np.ndarray:
         z = np.asarray(z, dtype=np.float64)
+        if z.shape != self.angles.shape:
+            raise _bad_reading(z, len(self.angles))
         use = z < self.z_max
         # cos(yaw + a_k) from cos yaw and sin yaw: two trig calls per particle, not two per beam
         c, s = np.cos(particles[:, 2:3]), np.sin(particles[:, 2:3])
@@ -145,6 +161,8 @@ class RangeTable:
     def __init__(self, model: mujoco.MjModel, walls: WallMap, *, resolution: float = 0.1, n_angles: int = 180,
                  height: float = 0.15, exclude_body: str = "robot"):
         lay = walls.layout
+        if not (resolution > 0 and math.isfinite(resolution)) or n_angles < 1:
+            raise ValueError(f"resolution must be a number > 0 and n_angles >= 1, got {resolution!r} and {n_angles!r}")
         self.resolution, self.n_angles = float(resolution), int(n_angles)
         self.nx = int(math.ceil(lay.cols * lay.cell_size / resolution))
         self.ny = int(math.ceil(lay.rows * lay.cell_size / resolution))
@@ -195,6 +213,7 @@ class BeamModel:
     def __init__(self, table: RangeTable, walls: WallMap, noise: BeamNoise, n_beams: int = 8):
         if noise.exact:
             raise ValueError("the beam model needs some noise (sigma_hit > 0 or a mixture weight)")
+        _check_beams(n_beams)
         self.table, self.walls, self.noise = table, walls, noise
         self.angles = beam_angles(n_beams)
 
@@ -204,6 +223,8 @@ class BeamModel:
         # exp and log per particle-beam
         t = self.table
         z = np.asarray(z, dtype=np.float64)
+        if z.shape != self.angles.shape:
+            raise _bad_reading(z, len(self.angles))
         lut = self.noise.logpdf(z[:, None], np.arange(t.n_levels)[None, :] * t.QUANTUM)  # (beams, levels)
         level = t.levels.take(t.flat_index(particles[:, 0:1], particles[:, 1:2], particles[:, 2:3] + self.angles))
         ll = lut.ravel().take(level + np.arange(len(z)) * t.n_levels).sum(axis=1)

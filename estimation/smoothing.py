@@ -70,6 +70,14 @@ def _draw(W: np.ndarray, M: int, rng: np.random.Generator) -> np.ndarray:
     return np.minimum(np.searchsorted(np.cumsum(W), rng.random(M)), len(W) - 1)
 
 
+def _check_history(history: History, M: int) -> None:
+    # M = 0 is an empty batch of trajectories, (T, 0, d); an empty history has no d to give them
+    if len(history) < 1:
+        raise ValueError("history must hold at least one filtered step, got none")
+    if M < 0:
+        raise ValueError(f"M (the number of trajectories) must be >= 0, got {M}")
+
+
 def _last_step(history: History, M: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """The trajectories' array ``(T, M, d)`` with its last step drawn from the final cloud, and the
     indices drawn."""
@@ -94,6 +102,7 @@ def gaussian_transition(F: np.ndarray, G: np.ndarray, Q: np.ndarray, controls: n
 
 def ffbs_exact(history: History, log_transition: Callable, M: int, seed=None) -> np.ndarray:
     """M trajectories ``(T, M, d)`` by exact backward sampling: O(N M) a step (the reference)."""
+    _check_history(history, M)
     rng = _rng(seed)
     X, _ = _last_step(history, M, rng)
     for t in range(len(history) - 2, -1, -1):
@@ -113,6 +122,7 @@ def ffbs_mcmc(history: History, log_transition: Callable, M: int, seed=None, *, 
 
     Each trajectory's parent at t starts as its genealogical ancestor (a draw from the right
     joint), then ``moves`` independent-proposal MH steps target W_t^i f(x_t+1 | x_t^i)."""
+    _check_history(history, M)
     if M > len(history.logw[-1]):
         raise ValueError(f"the MCMC kernel starts from the genealogy: M must be <= N = {len(history.logw[-1])}")
     rng = _rng(seed)
@@ -168,6 +178,8 @@ class FixedLag:
 
     def finish(self) -> np.ndarray:
         """Every state's estimate, ``(T, d)``: the last ``lag`` ones from the final genealogy."""
+        if self.t < 0:  # no step seen: neither T nor d is known
+            raise ValueError("FixedLag.finish: no filtered step to smooth (call it after the run)")
         for back in range(min(self.lag, self.t + 1) - 1, -1, -1):
             self.estimates[self.t - back] = self._estimate(back)
         return np.array([self.estimates[t] for t in range(self.t + 1)])
@@ -180,6 +192,10 @@ def rts(xs: np.ndarray, Ps: np.ndarray, F: np.ndarray, Q: np.ndarray, G: np.ndar
     alone (it takes no input), which on a driven system like the cart biases every step; with
     zero input the two agree (tested)."""
     xs, Ps = np.array(xs, dtype=float), np.array(Ps, dtype=float)
+    # an empty run smooths to empty arrays; runs of unequal length cannot be paired step by step
+    if len(Ps) != len(xs) or len(controls) < len(xs):
+        raise ValueError(f"rts: xs, Ps and controls must have one entry per step, got {len(xs)}, {len(Ps)} "
+                         f"and {len(controls)}")
     xsm, Psm = xs.copy(), Ps.copy()
     for k in range(len(xs) - 2, -1, -1):
         Pp = F @ Ps[k] @ F.T + Q

@@ -108,6 +108,9 @@ def identify(problem: CartProblem, run: CartRun, *, n_samples: int, burn_in: int
 
 def partial_posterior(problem: CartProblem, damping: np.ndarray, sigma: np.ndarray) -> Posterior:
     """The posterior over the samples a stopped chain kept (its acceptance rate unknown: NaN)."""
+    if np.ndim(damping) != 1 or np.shape(damping) != np.shape(sigma) or len(damping) < 1:
+        raise ValueError(f"damping and sigma must be 1-D arrays of the same non-zero length, got shapes "
+                         f"{np.shape(damping)} and {np.shape(sigma)}")
     theta = np.log(np.column_stack([damping, sigma]))
     return Posterior(np.asarray(damping), np.asarray(sigma), problem.true_model.damping, problem.sensor.sigma,
                      MCMCResult(theta, float("nan")))
@@ -116,6 +119,8 @@ def partial_posterior(problem: CartProblem, damping: np.ndarray, sigma: np.ndarr
 def tuned_vs_mistuned(problem: CartProblem, posterior: Posterior, seeds: list[int], *,
                       mistuned: tuple[float, float] | None = None) -> dict:
     """Position RMSE of a KF tuned from the posterior mean and of a mistuned KF on fresh runs."""
+    if len(seeds) == 0:  # the mean RMSE over no runs would be NaN
+        raise ValueError("seeds must name at least one seed, got none")
     from .compare import run_filter
     b_hat, s_hat = float(posterior.damping.mean()), float(posterior.sigma.mean())
     b_bad, s_bad = mistuned or (4.0 * posterior.true_damping, 0.2 * posterior.true_sigma)

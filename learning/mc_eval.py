@@ -39,11 +39,15 @@ def mc_evaluate(env: gym.Env, pi: np.ndarray, episodes: int, *, gamma: float, fi
         raise ValueError(f"pi must be a ({n_s}, {n_a}) array of action probabilities, rows summing to 1")
     if not 0.0 <= gamma <= 1.0:
         raise ValueError(f"gamma must be in [0, 1], got {gamma!r}")
+    if episodes < 1 or max_steps < 1:  # no returns: every estimate would be NaN
+        raise ValueError(f"episodes and max_steps must be >= 1, got {episodes} and {max_steps}")
+    if starts is not None and len(starts) == 0:
+        raise ValueError("starts must name at least one start (or be None for the env's own), got none")
     rng = np.random.default_rng(seed)
     cum = np.cumsum(pi, axis=1)
     total, total_sq, counts = np.zeros(n_s), np.zeros(n_s), np.zeros(n_s)
     for ep in range(episodes):
-        options = {"start": starts[ep % len(starts)]} if starts else None
+        options = {"start": starts[ep % len(starts)]} if starts is not None else None
         s, _ = env.reset(seed=seed if ep == 0 else None, options=options)
         states, rewards = [], []
         for _ in range(max_steps):

@@ -114,14 +114,23 @@ def schedule_from_dict(d: dict) -> Schedule:
 
 
 # -- policies ----------------------------------------------------------------------------------
+_NO_VALUES = "q_row must hold at least one action value, got none"
+
+
 def _allowed(n: int, mask) -> list[int]:
-    return list(range(n)) if mask is None else [i for i in range(n) if mask[i]]
+    out = list(range(n)) if mask is None else [i for i in range(n) if mask[i]]
+    if not out:  # no distribution over no actions
+        raise ValueError(_NO_VALUES if n == 0 else "action_mask allows no action")
+    return out
 
 
 def greedy_action(row: list[float], u: float, mask=None) -> int:
     """argmax of ``row`` over allowed actions; ``u`` ∈ [0, 1) picks among ties uniformly."""
     if mask is None:
-        best = max(row)
+        try:  # free on the hot path; max() of nothing would only say "empty sequence"
+            best = max(row)
+        except ValueError:
+            raise ValueError("row must hold at least one action value, got none") from None
         ties = [i for i, v in enumerate(row) if v == best]
     else:
         allowed = [i for i, m in enumerate(mask) if m]
@@ -192,7 +201,10 @@ class EpsilonGreedy(Policy):
         eps = self.value
         if u < eps:  # one uniform draw does both jobs: explore, and which action
             allowed = _allowed(len(q_row), mask) if mask is not None else None
-            k = int(u / eps * (len(allowed) if allowed is not None else len(q_row)))
+            n = len(allowed) if allowed is not None else len(q_row)
+            if n == 0:  # else action 0 of no actions
+                raise ValueError(_NO_VALUES)
+            k = int(u / eps * n)
             return allowed[k] if allowed is not None else k
         return greedy_action(list(q_row), (u - eps) / (1.0 - eps), mask)
 
@@ -214,8 +226,8 @@ class Softmax(Policy):
         allowed = np.zeros(len(q), dtype=bool)
         allowed[_allowed(len(q), mask)] = True
         z = np.where(allowed, q, -np.inf)
-        d = z - z[allowed].max()  # ≤ 0: exp cannot overflow; the max gives exp(0) = 1
         with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+            d = z - z[allowed].max()  # ≤ 0: exp cannot overflow; the max gives exp(0) = 1
             # a huge gap may round to -inf (exp gives 0, as it should); a τ decayed into the
             # subnormals may round to 0, where the best actions must still get exp(0), not 0/0
             z = np.where(d == 0.0, 0.0, d / self.value)

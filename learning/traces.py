@@ -220,6 +220,8 @@ class TDLambda:
                  v_init: float = 0.0):
         if trace not in ("accumulating", "replacing"):
             raise ValueError(f"trace must be accumulating or replacing, got {trace!r}")
+        if int(n_states) < 1:
+            raise ValueError(f"n_states must be >= 1, got {n_states!r}")
         if not 0.0 <= lam <= 1.0 or not 0.0 <= alpha <= 1.0 or not 0.0 <= gamma <= 1.0:
             raise ValueError(f"alpha, gamma and lam must be in [0, 1], got {alpha}, {gamma}, {lam}")
         self.alpha, self.gamma, self.lam, self.trace = float(alpha), float(gamma), float(lam), trace

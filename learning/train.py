@@ -172,6 +172,8 @@ def evaluate(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | No
 def train_seeds(make_env: Callable[[], gym.Env], make_agent: Callable[[int], TabularAgent], episodes: int,
                 seeds: Sequence[int], **kwargs) -> SeedsResult:
     """Train one fresh env and agent per seed (``make_agent(seed)``); curves with mean and 95% band."""
+    if len(seeds) == 0:  # no curves to stack, no mean to take
+        raise ValueError("seeds must name at least one seed, got none")
     runs, agents = [], []
     for s in seeds:
         agent = make_agent(s)

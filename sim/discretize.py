@@ -52,10 +52,15 @@ def box_bins(env: gym.Env, bins: int | list[int], low: list[float], high: list[f
     if not isinstance(box, spaces.Box):
         raise ValueError(f"box_bins needs a Box observation space, got {box}")
     dims = list(range(box.shape[0])) if dims is None else [int(i) for i in dims]
+    if not dims:
+        raise ValueError("dims must name at least one observation dimension, got none")
     low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
     if not (low.shape == high.shape == (len(dims),)):
         raise ValueError(f"low and high must have one bound per dimension of dims ({len(dims)}), "
                          f"got {low.shape} and {high.shape}")
+    counts = [bins] * len(dims) if isinstance(bins, int) else list(bins)
+    if len(counts) != len(dims) or any(int(b) < 1 for b in counts):  # gymnasium takes -1 as one bin
+        raise ValueError(f"bins must be an integer >= 1 or one such per dimension of dims ({len(dims)}), got {bins!r}")
     bad = [i for i in dims if not 0 <= i < box.shape[0]]
     if bad:
         raise ValueError(f"dims {bad} out of range [0, {box.shape[0] - 1}]")
@@ -114,6 +119,12 @@ def cart_discretizer(env: gym.Env, force_levels: int = 5, error_bins: int = 9, v
     """
     if force_levels < 2:
         raise ValueError(f"force_levels must be >= 2, got {force_levels}")
+    for name, v in (("error_bins", error_bins), ("velocity_bins", velocity_bins)):
+        if v < 1:
+            raise ValueError(f"{name} must be >= 1, got {v}")
+    for name, v in (("error_range", error_range), ("velocity_range", velocity_range)):
+        if not (v > 0 and math.isfinite(v)):
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     err = TransformObservation(
         env, lambda o: np.array([o[0] - o[2], o[1]]),
         spaces.Box(np.array([-math.inf, -math.inf]), np.array([math.inf, math.inf]), dtype=np.float64))

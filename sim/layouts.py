@@ -76,6 +76,10 @@ class Layout:
     _index: dict = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
+        # parse_layout guarantees this; a Layout built by hand must not make rows and cols fail later
+        if not self.grid or not self.grid[0] or any(len(row) != len(self.grid[0]) for row in self.grid):
+            raise ValueError(f"grid must be a non-empty tuple of rows of one non-zero length, got row lengths "
+                             f"{[len(row) for row in self.grid]}")
         free = [(r, c) for r, row in enumerate(self.grid) for c, ch in enumerate(row) if ch != WALL]
         object.__setattr__(self, "_index", {cell: i for i, cell in enumerate(free)})
 

@@ -22,6 +22,15 @@ import numpy as np
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
+def _empty(name: str, value) -> ValueError:
+    return ValueError(f"{name} must be a non-empty 1-D array, got shape {np.shape(value)}")
+
+
+def _check_state(state) -> None:
+    if np.size(state) < 1:
+        raise ValueError(f"state must hold [x, v], got shape {np.shape(state)}")
+
+
 class GaussianPosition:
     """z = x + ε, ε ~ N(0, σ²)."""
 
@@ -40,10 +49,15 @@ class GaussianPosition:
         return np.array([[1.0, 0.0]])
 
     def sample(self, state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        _check_state(state)
         return np.array((state[0] + self.sigma * rng.standard_normal(),))
 
     def logpdf(self, z: np.ndarray, states: np.ndarray) -> np.ndarray:
-        r = (z[0] - np.asarray(states)[..., 0]) / self.sigma
+        try:  # free when z holds its reading: this runs on every particle filter update
+            z0 = z[0]
+        except IndexError:
+            raise _empty("z", z) from None
+        r = (z0 - np.asarray(states)[..., 0]) / self.sigma
         return -0.5 * (r * r + _LOG_2PI) - math.log(self.sigma)
 
 
@@ -59,6 +73,7 @@ class OutlierPosition(GaussianPosition):
         self.p_outlier, self.low, self.high = float(p_outlier), float(low), float(high)
 
     def sample(self, state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        _check_state(state)  # before the draw: an outlier would not look at the state
         if rng.random() < self.p_outlier:
             return np.array([rng.uniform(self.low, self.high)])
         return super().sample(state, rng)
@@ -94,14 +109,20 @@ class BeaconRange:
         return np.sqrt(dx * dx + self.by * self.by)
 
     def H(self, state: np.ndarray) -> np.ndarray:
+        _check_state(state)
         dx = float(state[0]) - self.bx
         return np.array([[dx / math.hypot(dx, self.by), 0.0]])
 
     def sample(self, state: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        _check_state(state)  # h of an empty state is empty, and so would the reading be
         return self.h(state) + self.sigma * rng.standard_normal(1)
 
     def logpdf(self, z: np.ndarray, states: np.ndarray) -> np.ndarray:
-        r = (z[0] - self.h(states)[..., 0]) / self.sigma
+        try:
+            z0 = z[0]
+        except IndexError:
+            raise _empty("z", z) from None
+        r = (z0 - self.h(states)[..., 0]) / self.sigma
         return -0.5 * (r * r + _LOG_2PI) - math.log(self.sigma)
 
 

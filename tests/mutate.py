@@ -1,0 +1,174 @@
+"""Mutation testing, one module at a time: ``python tests/mutate.py MODULE [--sample N]``.
+
+mutmut (the ``dev`` extra) mutates one file of this tree and runs the tests that cover it
+against each mutant. Its configuration is one ``[tool.mutmut]`` table per project, so each
+module is run in a scratch copy of the tree (``$TMPDIR/testbed-mutmut/<module>``) whose
+``pyproject.toml`` names that module and its tests (:data:`TESTS`); the checkout itself is
+not touched and mutmut's cache stays out of git.
+
+``--sample N`` runs a seeded random sample of N mutants (mutmut runs named mutants) and
+reports the kill rate with its 95% Wilson interval: for modules whose full run would take
+more than about 20 minutes. The results, module by module, are in ``tests/MUTANTS.md``,
+with every survivor's reason.
+
+Example::
+
+    python tests/mutate.py estimation/resampling.py
+    python tests/mutate.py estimation/hmm.py --sample 200 --seed 1
+    python tests/mutate.py estimation/hmm.py --show     # the survivors' diffs, after a run
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import random
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+#: the tests that cover each module (the files whose names say so, and those that drive it)
+TESTS = {
+    "sim/range_noise.py": ["tests/test_ranges.py", "tests/test_range_models.py"],
+    "sim/sensors.py": ["tests/test_estimation.py", "tests/test_envs.py"],
+    "sim/layouts.py": ["tests/test_layouts.py", "tests/test_inputs.py"],
+    "sim/discretize.py": ["tests/test_discretize.py"],
+    "sim/maze_env.py": ["tests/test_envs.py", "tests/test_ranges.py"],
+    "sim/cart_env.py": ["tests/test_envs.py"],
+    "sim/traveller_env.py": ["tests/test_envs.py"],
+    "sim/worlds.py": ["tests/test_envs.py", "tests/test_layouts.py"],
+    "sim/maze_model.py": ["tests/test_envs.py", "tests/test_hmm.py"],
+    "sim/render.py": ["tests/test_envs.py"],
+    "sim/recording/reader.py": ["tests/test_recording.py", "tests/test_export.py"],
+    "sim/recording/writer.py": ["tests/test_recording.py"],
+    "sim/recording/diff.py": ["tests/test_recording.py", "tests/test_verify.py"],
+    "sim/recording/wrapper.py": ["tests/test_recording.py"],
+    "sim/recording/scene.py": ["tests/test_recording.py"],
+    "sim/recording/provenance.py": ["tests/test_recording.py", "tests/test_cli.py"],
+    "learning/agents.py": ["tests/test_learning.py", "tests/test_inputs.py"],
+    "learning/policies.py": ["tests/test_learning.py"],
+    "learning/traces.py": ["tests/test_traces.py"],
+    "learning/train.py": ["tests/test_learning.py"],
+    "learning/planning.py": ["tests/test_learning.py", "tests/test_hmm.py"],
+    "learning/mc_eval.py": ["tests/test_learning.py"],
+    "learning/record.py": ["tests/test_recording.py", "tests/test_verify.py"],
+    "estimation/resampling.py": ["tests/test_resampling.py", "tests/test_estimation.py"],
+    "estimation/particle_filter.py": ["tests/test_estimation.py", "tests/test_filters.py"],
+    "estimation/filters.py": ["tests/test_filters.py"],
+    "estimation/smoothing.py": ["tests/test_smoothing.py"],
+    "estimation/hmm.py": ["tests/test_hmm.py"],
+    "estimation/mcmc.py": ["tests/test_mcmc.py"],
+    "estimation/cart.py": ["tests/test_estimation.py", "tests/test_filters.py"],
+    "estimation/compare.py": ["tests/test_estimation.py", "tests/test_smoothing.py"],
+    "estimation/sysid.py": ["tests/test_mcmc.py"],
+    "estimation/mcl.py": ["tests/test_mcl.py"],
+    "estimation/range_models.py": ["tests/test_range_models.py"],
+    "estimation/maze_compare.py": ["tests/test_maze_compare.py"],
+    "estimation/localize.py": ["tests/test_hmm.py"],
+    "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py"],
+    "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py"],
+    "testbed/sweep.py": ["tests/test_sweep.py"],
+}
+
+COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]
+
+
+def wilson(k: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval of a proportion k / n."""
+    if n == 0:
+        return (math.nan, math.nan)
+    p = k / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return centre - half, centre + half
+
+
+def scratch(module: str, tests: list[str]) -> Path:
+    """A copy of the tree set up to mutate ``module`` alone, its mutmut cache kept between runs."""
+    work = Path(os.environ.get("TMPDIR", tempfile.gettempdir())) / "testbed-mutmut" / module.replace("/", "__")
+    work.mkdir(parents=True, exist_ok=True)
+    for name in COPY:
+        src, dst = ROOT / name, work / name
+        if src.is_dir():
+            shutil.copytree(src, dst, dirs_exist_ok=True, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy2(src, dst)
+    data = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    base = data.get("tool", {}).get("mutmut", {})
+    text = re.sub(r"^\[tool\.mutmut\]\n(?:(?!\[).*\n?)*", "", (ROOT / "pyproject.toml").read_text(), flags=re.M)
+    conf = {**base, "source_paths": [module.split("/")[0] + "/"], "only_mutate": [module],
+            "pytest_add_cli_args_test_selection": tests,
+            "also_copy": [n for n in COPY if n not in ("tests", "pyproject.toml")]}
+    text += "\n[tool.mutmut]\n" + "".join(f"{k} = {json.dumps(v)}\n" for k, v in conf.items())
+    (work / "pyproject.toml").write_text(text)
+    return work
+
+
+def mutants_of(work: Path) -> dict[str, str]:
+    """``{mutant name: status}`` as mutmut last left them."""
+    out = subprocess.run(["mutmut", "results", "--all", "true"], cwd=work, capture_output=True, text=True)
+    res = {}
+    for line in out.stdout.splitlines():
+        name, sep, status = line.strip().rpartition(": ")
+        if sep:
+            res[name] = status
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("module", help="a file of the tree, e.g. estimation/resampling.py")
+    p.add_argument("--tests", nargs="+", help="test files (default: the module's in TESTS)")
+    p.add_argument("--sample", type=int, default=None, help="run a seeded random sample of this many mutants")
+    p.add_argument("--seed", type=int, default=0, help="the sample's seed")
+    p.add_argument("--max-children", type=int, default=2)
+    p.add_argument("--show", action="store_true", help="print each survivor's diff and stop")
+    args = p.parse_args(argv)
+    tests = args.tests or TESTS.get(args.module)
+    if not tests:
+        p.error(f"no tests known for {args.module}: give --tests")
+    work = scratch(args.module, tests)
+    if args.show:
+        for name, status in mutants_of(work).items():
+            if status == "survived":
+                print(subprocess.run(["mutmut", "show", name], cwd=work, capture_output=True, text=True).stdout)
+        return 0
+    names: list[str] = []
+    if args.sample:
+        # generate the mutants (and check the clean run) without running them: an empty name list
+        # runs all, so ask for one that does not exist and read the list mutmut then wrote
+        subprocess.run(["mutmut", "run", "--max-children", str(args.max_children), "none.__nothing__"], cwd=work,
+                       capture_output=True, text=True)
+        every = sorted(mutants_of(work))
+        names = sorted(random.Random(args.seed).sample(every, min(args.sample, len(every))))
+    run = subprocess.run(["mutmut", "run", "--max-children", str(args.max_children), *names], cwd=work)
+    if run.returncode not in (0, 1):
+        return run.returncode
+    results = mutants_of(work)
+    if names:
+        results = {k: v for k, v in results.items() if k in set(names)}
+    counts: dict[str, int] = {}
+    for status in results.values():
+        counts[status] = counts.get(status, 0) + 1
+    killed = counts.get("killed", 0) + counts.get("timeout", 0)
+    ran = sum(v for k, v in counts.items() if k in ("killed", "timeout", "survived"))
+    lo, hi = wilson(killed, ran)
+    print(json.dumps({"module": args.module, "mutants": len(results), **counts,
+                      "kill_rate": round(killed / ran, 4) if ran else None,
+                      "ci95": [round(lo, 4), round(hi, 4)] if args.sample else None}))
+    for name, status in sorted(results.items()):
+        if status == "survived":
+            print("survived:", name)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
