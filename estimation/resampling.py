@@ -61,8 +61,8 @@ def systematic(W: np.ndarray, rng: np.random.Generator, M: int | None = None) ->
     ceil(M·c_i − U) − ceil(M·c_{i−1} − U): counted in O(N), no search.
     """
     M = _check(W, M)
+    # the cdf rises to exactly 1, so M·c_i − U lies in (−1, M]: its ceiling is already a count in [0, M]
     n_below = np.ceil(M * _cdf(W) - rng.random())
-    np.clip(n_below, 0, M, out=n_below)
     counts = np.diff(n_below, prepend=0.0).astype(np.intp)
     return np.repeat(np.arange(W.size), counts)
 

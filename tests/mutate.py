@@ -131,6 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="the sample's seed")
     p.add_argument("--max-children", type=int, default=2)
     p.add_argument("--show", action="store_true", help="print each survivor's diff and stop")
+    p.add_argument("--verbose", action="store_true", help="show mutmut's own progress")
     args = p.parse_args(argv)
     tests = args.tests or TESTS.get(args.module)
     if not tests:
@@ -149,7 +150,8 @@ def main(argv: list[str] | None = None) -> int:
                        capture_output=True, text=True)
         every = sorted(mutants_of(work))
         names = sorted(random.Random(args.seed).sample(every, min(args.sample, len(every))))
-    run = subprocess.run(["mutmut", "run", "--max-children", str(args.max_children), *names], cwd=work)
+    run = subprocess.run(["mutmut", "run", "--max-children", str(args.max_children), *names], cwd=work,
+                         stdout=None if args.verbose else subprocess.DEVNULL)
     if run.returncode not in (0, 1):
         return run.returncode
     results = mutants_of(work)

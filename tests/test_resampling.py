@@ -67,6 +67,11 @@ def test_a_uniform_at_a_zero_weight_boundary_never_picks_that_particle(name):
     assert SCHEMES[name](w, zeros).tolist() == [2, 2, 2]
 
 
+def test_residual_draws_at_a_zero_residual_boundary():
+    # M W = 1, .5, .5: particle 0's residual is 0, and a residual uniform of exactly 0 must not pick it
+    assert residual(np.array([0.5, 0.25, 0.25]), Uniforms([0.0]), 2).tolist() == [0, 1]
+
+
 def test_systematic_at_a_zero_weight_boundary():
     assert systematic(np.array([0.0, 0.0, 1.0]), Uniforms(0.0)).tolist() == [2, 2, 2]
     assert systematic(np.array([0.0, 1.0, 0.0]), Uniforms(0.0)).tolist() == [1, 1, 1]
