@@ -117,13 +117,15 @@ def open_moves(obs: np.ndarray, cell_size: float, threshold: float = 0.75) -> li
 
 
 def walk(setup: MazeSetup, *, steps: int, seed: int, kidnap: int | None = None, policy: str = "open",
-         env: gym.Env | None = None) -> Walk:
+         env: gym.Env | None = None, choose: Callable[[int, np.ndarray, dict], int] | None = None) -> Walk:
     """``steps`` random moves from a random free cell; with ``kidnap=k`` the robot is carried, after
     move k − 1, to another random free cell (a reset the filters are not told of) and moves on.
 
     ``policy="open"`` picks each move uniformly among those its rangefinders see open (a robot
     exploring, which a perfect maze's dead ends would otherwise hold for many moves); ``"uniform"``
-    picks any of the four, walls included."""
+    picks any of the four, walls included. ``choose(t, obs, info) -> move`` picks instead of the
+    policy (an active walk: the moves a planner chooses from what the robot has seen); it is
+    called at every move but a kidnap's, and given the observation and info of the last step."""
     if policy not in WALKS:
         raise ValueError(f"policy must be one of {', '.join(WALKS)}, got {policy!r}")
     if steps < 0:  # steps = 0 is the start alone, a walk of one pose
@@ -140,8 +142,11 @@ def walk(setup: MazeSetup, *, steps: int, seed: int, kidnap: int | None = None, 
             obs, info = env.reset(options={"start": others[int(rng.integers(len(others)))]})
             a = 0  # the kidnap replaces this step's move; the filters are told "stay"
         else:
-            moves = open_moves(obs, lay.cell_size) if policy == "open" else []
-            a = int(moves[int(rng.integers(len(moves)))]) if moves else int(rng.integers(1, 5))
+            if choose is not None:
+                a = int(choose(t, obs, info))
+            else:
+                moves = open_moves(obs, lay.cell_size) if policy == "open" else []
+                a = int(moves[int(rng.integers(len(moves)))]) if moves else int(rng.integers(1, 5))
             obs, _, _, _, info = env.step(a)
         actions.append(a)
         poses.append(obs[[0, 1, 4]])
@@ -161,6 +166,8 @@ class Track:
     particles: np.ndarray | None = None  # (T+1,) particles used, for MCL
     cov: np.ndarray | None = None  # (T+1, 2, 2) position covariance of the estimate
     beliefs: np.ndarray | None = None  # (T+1, K) cell beliefs, for the HMM
+    cells: np.ndarray | None = None  # (T+1,) the cell index reported (−1: none), for MCL and the HMM
+    confidence: np.ndarray | None = None  # (T+1,) the probability given to that cell
 
 
 #: called after every MCL step with (t, mcl): lets a recorder keep clouds without the filter knowing
@@ -179,7 +186,7 @@ def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str 
     t0 = time.perf_counter()
     mcl = MCL(setup.walls, n=count, slip=setup.slip, sensor=setup.sensor(sensor), init=init, kld=kld,
               recovery=recovery, seed=rng)
-    poses, used, covs = [], [], []
+    poses, used, covs, cells, conf = [], [], [], [], []
     elapsed = 0.0
     for t in range(w.steps + 1):
         if t:
@@ -191,9 +198,13 @@ def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str 
         poses.append(pose)
         covs.append(cov)
         used.append(mcl.n)
+        cell, p = mcl.confidence(pose)
+        cells.append(cell)
+        conf.append(p)
         if callback:
             callback(t, mcl)
-    return Track("mcl", np.array(poses), elapsed, np.array(used), np.array(covs))
+    return Track("mcl", np.array(poses), elapsed, np.array(used), np.array(covs), cells=np.array(cells),
+                 confidence=np.array(conf))
 
 
 def run_hmm(setup: MazeSetup, w: Walk, *, flip: float, start: int | None = None) -> Track:
@@ -218,9 +229,11 @@ def run_hmm(setup: MazeSetup, w: Walk, *, flip: float, start: int | None = None)
     beliefs = np.array(beliefs)
     s = lay.cell_size
     centres = np.array([[(c + 0.5) * s, (lay.rows - r - 0.5) * s] for r, c in lay.free_cells])
-    est = centres[beliefs.argmax(axis=1)]
+    best = beliefs.argmax(axis=1)
+    est = centres[best]
     seconds = time.perf_counter() - t0
-    return Track("hmm", np.column_stack([est, np.full(len(est), np.nan)]), seconds, beliefs=beliefs)
+    return Track("hmm", np.column_stack([est, np.full(len(est), np.nan)]), seconds, beliefs=beliefs, cells=best,
+                 confidence=beliefs[np.arange(len(best)), best])
 
 
 def run_ukf(setup: MazeSetup, w: Walk, *, sigma: float = 0.2, gate: float = 3.0, q: float = 0.15) -> Track:
@@ -373,7 +386,28 @@ def summarise(method: str, walks: list, tracks: list, scores: list, *, global_: 
         rec = [s.recovery for s in scores if s.recovered]
         row["recovered"] = float(np.mean([bool(s.recovered) for s in scores]))
         row["recovery_median"] = float(np.median(rec)) if rec else math.nan
+    if tracks[0].confidence is not None:
+        row["ece"] = reliability(walks, tracks)[1]
     return row
+
+
+def reliability(walks: list, tracks: list, bins: int = 10) -> tuple[list[dict], float]:
+    """How well a method's reported probability of its cell matches how often that cell is right,
+    over every step of every walk: per bin of width 1/bins, the steps, their mean reported
+    probability and the share right; and the expected calibration error
+    ECE = Σ_bins (n_bin / n) |share right − mean probability|."""
+    conf = np.concatenate([t.confidence for t in tracks])
+    right = np.concatenate([t.cells == w.cells for t, w in zip(tracks, walks)])
+    k = np.minimum((conf * bins).astype(np.int64), bins - 1)  # p = 1 goes in the top bin
+    table, ece = [], 0.0
+    for j in range(bins):
+        inside = k == j
+        n = int(inside.sum())
+        if n:
+            p, acc = float(conf[inside].mean()), float(right[inside].mean())
+            ece += n / len(conf) * abs(acc - p)
+            table.append({"lo": j / bins, "hi": (j + 1) / bins, "steps": n, "reported": p, "right": acc})
+    return table, float(ece)
 
 
 #: the figures of :func:`summarise` that are the same bit for bit on a re-run (not the timings)
@@ -385,11 +419,13 @@ def compare_localizers(setup: MazeSetup, methods, seeds, *, steps: int, global_:
                        particles: int | None, kld: KLD | None, recovery: Recovery | None, sensor: str,
                        flip: float, both: bool = False, callback: Callable[[str, int, int, object], None] | None = None,
                        on_walk: Callable[[int, LocalizeResult], None] | None = None,
+                       chooser: Callable[[int], Callable] | None = None,
                        progress: bool = False) -> LocalizeResult:
     """Every method on the same seeded walks. ``mcl`` runs with ``recovery`` (None: without); with
     ``both``, ``mcl`` runs without it and ``mcl+recovery`` with it, side by side (the kidnap's table).
     ``callback(method, seed, t, state)`` sees each MCL step (state: the :class:`MCL`);
-    ``on_walk(i, result)`` is called when walk ``i`` is done by every method, with the result so far."""
+    ``on_walk(i, result)`` is called when walk ``i`` is done by every method, with the result so far;
+    ``chooser(seed)`` makes each walk's ``choose`` (see :func:`walk`): an active walk."""
     from tqdm import tqdm
 
     seeds = list(seeds)
@@ -401,7 +437,7 @@ def compare_localizers(setup: MazeSetup, methods, seeds, *, steps: int, global_:
     walks = []
     result = LocalizeResult(setup.layout, seeds, walks, tracks, scores, global_)
     for i, seed in enumerate(tqdm(seeds, unit="seed", leave=False, disable=not progress)):
-        w = walk(setup, steps=steps, seed=seed, kidnap=kidnap)
+        w = walk(setup, steps=steps, seed=seed, kidnap=kidnap, choose=chooser(seed) if chooser else None)
         walks.append(w)
         for m in names:
             if m in ("mcl", "mcl+recovery"):
@@ -426,11 +462,15 @@ def compare_localizers(setup: MazeSetup, methods, seeds, *, steps: int, global_:
 
 def markdown_table(rows: list[dict]) -> str:
     kidnap = any("recovered" in r for r in rows)
+    calibrated = any("ece" in r for r in rows)
     head = "| method | success | steps to converge (median) | RMSE after (95% CI) | heading error | particles | ms/step |"
     rule = "|---|---:|---:|---:|---:|---:|---:|"
     if kidnap:
         head += " recovered | recovery (median moves) |"
         rule += "---:|---:|"
+    if calibrated:
+        head += " ECE |"
+        rule += "---:|"
     out = [head, rule]
 
     def num(v, fmt):
@@ -445,5 +485,26 @@ def markdown_table(rows: list[dict]) -> str:
                 f"{num(r['particles'], ',.0f')} | {r['ms_per_step']:.2f} |")
         if kidnap:
             line += f" {num(r.get('recovered'), '.0%')} | {num(r.get('recovery_median'), '.0f')} |"
+        if calibrated:
+            line += f" {num(r.get('ece'), '.3f')} |"
         out.append(line)
+    return "\n".join(out)
+
+
+def reliability_table(result: "LocalizeResult", bins: int = 10) -> str:
+    """Each method's reliability diagram as a markdown table: reported probability of its cell,
+    in bins, against how often the cell was right."""
+    methods = [m for m, tracks in result.tracks.items() if tracks and tracks[0].confidence is not None]
+    if not methods:
+        return ""
+    tables = {m: reliability(result.walks, result.tracks[m], bins) for m in methods}
+    head = "| reported p(cell) | " + " | ".join(f"{m}: steps, right" for m in methods) + " |"
+    out = [head, "|---|" + "---:|" * len(methods)]
+    for j in range(bins):
+        cellsp = []
+        for m in methods:
+            hit = next((r for r in tables[m][0] if r["lo"] == j / bins), None)
+            cellsp.append("—" if hit is None else f"{hit['steps']}, {100 * hit['right']:.0f}%")
+        out.append(f"| {j / bins:.1f}–{(j + 1) / bins:.1f} | " + " | ".join(cellsp) + " |")
+    out.append("| ECE | " + " | ".join(f"{tables[m][1]:.3f}" for m in methods) + " |")
     return "\n".join(out)

@@ -188,6 +188,7 @@ class MCL:
         self.pf = self._filter(particles)
         self.log_w_slow = self.log_w_fast = None
         self.injected = 0  # random poses injected at the last update
+        self._lookup: np.ndarray | None = None  # (rows, cols) -> free-cell index, made when first needed
 
     def _filter(self, particles: np.ndarray) -> ParticleFilter:
         return ParticleFilter(particles, self._transition, self.sensor.logpdf, resample=self.resample_name,
@@ -299,6 +300,38 @@ class MCL:
         d = pn[:, :2] - xy
         yaw = math.atan2(float(wn @ np.sin(pn[:, 2])), float(wn @ np.cos(pn[:, 2])))
         return np.array([xy[0], xy[1], yaw]), (d * wn[:, None]).T @ d
+
+    def cell_belief(self) -> np.ndarray:
+        """The particles' weight in each free cell of the layout, shape (n_free,): MCL's belief over
+        cells, summing to the weight of the particles that lie in free cells (1 unless some are
+        in a wall)."""
+        lay = self.walls.layout
+        p, s = self.pf.particles, lay.cell_size
+        rows = lay.rows - 1 - np.floor(p[:, 1] / s).astype(np.int64)
+        cols = np.floor(p[:, 0] / s).astype(np.int64)
+        on = (rows >= 0) & (rows < lay.rows) & (cols >= 0) & (cols < lay.cols)
+        index = self._cell_lookup()[np.where(on, rows, 0), np.where(on, cols, 0)]
+        ok = on & (index >= 0)
+        return np.bincount(index[ok], weights=self.pf.weights[ok], minlength=lay.n_free)
+
+    def _cell_lookup(self) -> np.ndarray:
+        """(rows, cols) → free-cell index, −1 for walls; made once."""
+        if self._lookup is None:
+            lay = self.walls.layout
+            self._lookup = np.full((lay.rows, lay.cols), -1, dtype=np.int64)
+            for i, (r, c) in enumerate(lay.free_cells):
+                self._lookup[r, c] = i
+        return self._lookup
+
+    def confidence(self, pose: np.ndarray | None = None) -> tuple[int, float]:
+        """``(cell, p)``: the free cell of the estimate (``pose``, by default :meth:`estimate`'s) and the
+        weight of the particles in it — the probability MCL gives that the robot is in the cell it
+        reports (−1 and 0 for a pose in no free cell)."""
+        pose = self.estimate()[0] if pose is None else pose
+        lay = self.walls.layout
+        cell = lay.world_to_cell(float(pose[0]), float(pose[1]))
+        index = lay.cell_index(cell) if lay.is_free(cell) else -1
+        return index, float(self.cell_belief()[index]) if index >= 0 else 0.0
 
     @property
     def pose(self) -> np.ndarray:

@@ -117,3 +117,60 @@ def read_learning(rec) -> LearningLog | None:
     q = rec.tensor(Q_TABLE) if f"/{Q_TABLE}" in rec.entities else None
     return LearningLog(ep, ret[:, 0], length[:, 0].astype(np.int64), param_name, param, ev("return"),
                        ev("length").astype(np.int64), ev("success").astype(bool), q)
+
+
+# -- navigation on a belief ----------------------------------------------------------------------
+NAVIGATE = "navigate"
+
+
+def log_navigation_walk(recorder: Recorder, layout, episode, action_names) -> None:
+    """One policy's run from one start (``testbed navigate``), under ``/navigate/SEED/POLICY``, on
+    the ``step`` timeline: ``pose`` ``[x, y, yaw]``, ``belief`` (the cells' probabilities, a
+    tensor, and ``belief/map``, a picture with the true cell outlined), ``error`` (the believed
+    position's distance from the truth), and for each move ``action`` and ``values`` (the
+    policy's score of each action; NaN for an action it would never take)."""
+    from sim.maze_model import belief_image
+
+    base = f"{NAVIGATE}/{episode.seed}/{episode.policy.replace('/', '_')}"
+    T = len(episode.poses)
+    steps = np.arange(T)
+    recorder.columns(f"{base}/pose", episode.poses, step=steps)
+    recorder.columns(f"{base}/error", episode.errors, step=steps)
+    if episode.steps:
+        recorder.columns(f"{base}/action", episode.actions.astype(np.float64), step=steps[:-1])
+        recorder.columns(f"{base}/values", np.where(np.isfinite(episode.values), episode.values, np.nan),
+                         step=steps[:-1])
+    recorder.static(f"{base}/actions", rr.TextDocument(", ".join(action_names)))
+    for t in range(T):
+        b = np.array(episode.beliefs[t], dtype=np.float64)
+        recorder.log(f"{base}/belief", rr.Tensor(b), step=t)
+        recorder.log(f"{base}/belief/map", rr.Image(belief_image(layout, b, int(episode.cells[t]))), step=t)
+    recorder.flush()
+
+
+def log_navigation_summary(recorder: Recorder, rows: list[dict], keys) -> None:
+    """``/navigate/summary/POLICY``: the figures ``keys`` of each policy's row, at step 0."""
+    for row in rows:
+        recorder.log(f"{NAVIGATE}/summary/{row['policy'].replace('/', '_')}",
+                     rr.Scalars([float(row.get(k, np.nan)) for k in keys]), step=0)
+
+
+def read_navigation(rec) -> dict | None:
+    """``{"runs": {seed: {policy: {"pose", "error", "action", "values", "beliefs"}}}, "summary": {policy:
+    [...]}}`` from a navigation recording; None when it holds none."""
+    prefix = f"/{NAVIGATE}/"
+    runs: dict = {}
+    summary = {}
+    for entity in rec.entities:
+        if not entity.startswith(prefix):
+            continue
+        parts = entity[len(prefix):].split("/")
+        if parts[0] == "summary" and len(parts) == 2:
+            summary[parts[1]] = rec.series(entity)[1][-1]
+        elif parts[0].isdigit() and len(parts) == 3 and parts[2] in ("pose", "error", "action", "values"):
+            runs.setdefault(int(parts[0]), {}).setdefault(parts[1], {})[parts[2]] = rec.series(entity)[1]
+        elif parts[0].isdigit() and len(parts) == 3 and parts[2] == "belief":
+            runs.setdefault(int(parts[0]), {}).setdefault(parts[1], {})["beliefs"] = np.array(rec.tensors(entity)[1])
+    if not runs and not summary:
+        return None
+    return {"runs": dict(sorted(runs.items())), "summary": summary}

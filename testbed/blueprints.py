@@ -24,6 +24,9 @@ def blueprint(kind: str, *, seed: int = 0) -> rrb.Blueprint:
                      rrb.Spatial2DView(origin=f"/localize/{seed}/hmm", name="HMM belief"),
                      rrb.TimeSeriesView(origin=f"/localize/{seed}", name="poses",
                                         contents=[f"/localize/{seed}/truth", f"/localize/{seed}/*/pose"])],
+        "navigate": [rrb.Spatial2DView(origin=f"/navigate/{seed}/qmdp/belief/map", name=f"seed {seed}: QMDP's belief"),
+                     rrb.TimeSeriesView(origin=f"/navigate/{seed}", name="localisation error",
+                                        contents=[f"/navigate/{seed}/*/error"])],
     }.get(kind, env)
     return rrb.Blueprint(
         rrb.Horizontal(

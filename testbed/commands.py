@@ -20,7 +20,7 @@ from sim.recording import RecordingError, read_recording
 
 from estimation.maze_compare import markdown_table as markdown_table_localize
 
-from . import estimate, identify, learn, localize
+from . import estimate, identify, learn, localize, navigate
 from .config import add_options, from_sources, load_toml
 from .errors import CliError
 
@@ -157,11 +157,112 @@ def _run_estimate(args) -> int:
 # -- localize ----------------------------------------------------------------------------------
 def _run_localize(args) -> int:
     cfg = _config(args, localize.LocalizeConfig)
-    _, rows, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
+    results, rows, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
     print(localize.describe(cfg) + "\n")
     print(markdown_table_localize(rows))
+    calibration = localize.calibration(results)
+    if calibration:
+        print("\nCalibration: the probability each method gives its cell, against how often that cell is right\n")
+        print(calibration)
     print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
     print(open_hint([rrd]))
+    return 0
+
+
+# -- navigate ----------------------------------------------------------------------------------
+def _run_navigate(args) -> int:
+    cfg = _config(args, navigate.NavigateConfig)
+    if cfg.export_pomdp is not None:
+        return _export_pomdp(cfg)
+    result, rows, rrd = navigate.run(cfg, out=args.out, stem=f"navigate-{stamp()}", progress=progress_on(args))
+    start = "a uniform belief (lost)" if cfg.global_localization else "the known start cell"
+    print(f"Navigation on {cfg.layout}: {cfg.seeds} starts, {cfg.belief} belief from {start}, slip {cfg.slip}, "
+          f"at most {cfg.max_steps} moves, discount {cfg.gamma}\n")
+    print(navigate.markdown_table(rows))
+    if "pbvi" in result.build_seconds:
+        print(f"\npbvi: {cfg.pbvi_beliefs} belief points, solved in {result.build_seconds['pbvi']:.1f} s")
+    print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
+    print(open_hint([rrd]))
+    return 0
+
+
+def _export_pomdp(cfg) -> int:
+    from learning.pomdp_file import write_pomdp
+    world = navigate.World(cfg)
+    path = Path(cfg.export_pomdp)
+    if path.is_dir() or not path.parent.is_dir():
+        raise CliError(f"--export-pomdp {path}: " + ("a folder" if path.is_dir() else f"{path.parent} is not a folder")
+                       + "; give a .pomdp file in an existing folder", 2)
+    m = world.model
+    write_pomdp(m, path, comment=f"testbed navigate --layout {cfg.layout} --slip {cfg.slip} --flip {cfg.flip}: "
+                                 "states are free cells r<row>c<col>, observations the wall bits N E S W; the "
+                                 "goal is absorbing (zero reward once there)")
+    print(f"wrote {path}: {m.n_states} states, {m.n_actions} actions, {m.n_observations} observations, "
+          f"discount {m.gamma}")
+    return 0
+
+
+# -- pomdp -------------------------------------------------------------------------------------
+def _setup_pomdp(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, help="a POMDP in Cassandra's .POMDP format (pomdp-solve, SARSOP)")
+    p.add_argument("--solver", choices=("qmdp", "pbvi"), default="pbvi", help="qmdp: the MDP's Q on the belief (an "
+                   "upper bound); pbvi: point-based value iteration (Perseus) (default: pbvi)")
+    p.add_argument("--simulate", type=int, default=1000, metavar="N",
+                   help="episodes simulated with the solution's policy on the filtered belief (default: 1000)")
+    p.add_argument("--horizon", type=int, default=None, help="steps per simulated episode (default: until the "
+                   "discount has fallen below 0.001)")
+    p.add_argument("--beliefs", type=int, default=500, help="pbvi: belief points (default: 500)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the belief points and the simulation (default: 0)")
+    p.add_argument("--json", type=Path, default=None, help="also write the result as JSON to this file")
+
+
+def _run_pomdp(args) -> int:
+    import json
+    import math
+
+    import numpy as np
+
+    from learning.belief_policies import QMDP, AlphaPolicy
+    from learning.pbvi import pbvi
+    from learning.pomdp import mdp_q
+    from learning.pomdp_file import PomdpFileError, read_pomdp
+    for name, v, low in (("--simulate", args.simulate, 1), ("--beliefs", args.beliefs, 1), ("--seed", args.seed, 0)):
+        if v < low:
+            raise CliError(f"{name} = {v}: must be >= {low}", 2)
+    if args.horizon is not None and args.horizon < 1:
+        raise CliError(f"--horizon = {args.horizon}: must be >= 1", 2)
+    if args.json is not None and (args.json.is_dir() or not args.json.parent.is_dir()):
+        raise CliError(f"--json {args.json}: give a file in an existing folder", 2)
+    try:
+        model = read_pomdp(args.file)
+    except PomdpFileError as exc:
+        raise CliError(str(exc), 2) from None
+    t0 = time.perf_counter()
+    if args.solver == "qmdp":
+        Q = mdp_q(model)
+        policy, value = QMDP(Q), float(np.max(model.start @ Q))
+        detail = "the MDP's values on the start belief: an upper bound"
+    else:
+        alphas = pbvi(model, n_beliefs=args.beliefs, seed=args.seed)
+        policy, value = AlphaPolicy(alphas, model.n_actions), alphas.value(model.start)
+        detail = f"{len(alphas.vectors)} alpha vectors, {alphas.stages} stages" + \
+            ("" if alphas.converged else " (stopped before converging)")
+    solved = time.perf_counter() - t0
+    g = model.gamma
+    horizon = args.horizon or (int(math.ceil(math.log(1e-3) / math.log(g))) if 0 < g < 1 else 100)
+    returns = model.simulate(policy, episodes=args.simulate, horizon=horizon, seed=args.seed)
+    mean = float(returns.mean())
+    ci = float(1.96 * returns.std(ddof=1) / math.sqrt(len(returns))) if len(returns) > 1 else math.nan
+    print(f"{args.file}: {model.n_states} states, {model.n_actions} actions, {model.n_observations} observations, "
+          f"discount {g}")
+    print(f"{args.solver}: value at the start belief {value:.4f} ({detail}; solved in {solved:.2f} s)")
+    print(f"simulated: mean discounted return {mean:.4f} ± {ci:.4f} (95% CI) over {args.simulate} episodes of "
+          f"{horizon} steps")
+    if args.json is not None:
+        args.json.write_text(json.dumps({"file": str(args.file), "solver": args.solver, "value": value,
+                                         "simulated_mean": mean, "simulated_ci95": ci, "episodes": args.simulate,
+                                         "horizon": horizon, "seed": args.seed, "seconds": solved}, indent=2))
+        print(f"wrote {args.json}")
     return 0
 
 
@@ -381,6 +482,10 @@ COMMANDS = {
                  "compare the particle filter with filterpy's Kalman filters on the cart"),
     "localize": (partial(_add_run_options, cls=localize.LocalizeConfig), _run_localize,
                  "localise the maze robot: MCL against the grid HMM and a UKF"),
+    "navigate": (partial(_add_run_options, cls=navigate.NavigateConfig), _run_navigate,
+                 "the maze robot acts on its belief: QMDP, most likely cell, voting, the dual, PBVI, a learned "
+                 "agent, against the oracle"),
+    "pomdp": (_setup_pomdp, _run_pomdp, "solve a .POMDP file (QMDP or PBVI) and simulate its policy"),
     "identify": (partial(_add_run_options, cls=identify.IdentifyConfig), _run_identify,
                  "MCMC posterior of the cart's damping and sensor noise, and a KF tuned from it"),
     "sweep": (_setup_sweep, _run_sweep, "run an experiment over a grid of settings and seeds, on a process pool "
@@ -393,4 +498,4 @@ COMMANDS = {
     "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
 }
 #: Subcommands that write into --out.
-WRITES = ("demo", "learn", "estimate", "localize", "identify")
+WRITES = ("demo", "learn", "estimate", "localize", "identify", "navigate")

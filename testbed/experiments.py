@@ -9,13 +9,14 @@ third entry, where there is one, shortens the config of a run recorded only in p
 
 from __future__ import annotations
 
-from . import estimate, identify, learn, localize
+from . import estimate, identify, learn, localize, navigate
 
 EXPERIMENTS = {
     "learn": (learn.LearnConfig, learn.run, learn.prefix_config),
     "estimate": (estimate.EstimateConfig, estimate.run, estimate.prefix_config),
     "localize": (localize.LocalizeConfig, localize.run, localize.prefix_config),
     "identify": (identify.IdentifyConfig, identify.run, identify.prefix_config),
+    "navigate": (navigate.NavigateConfig, navigate.run, navigate.prefix_config),
 }
 
 #: per experiment, entities a partial recording holds that its shortened re-run cannot reproduce

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import sim  # noqa: F401  (registers the environments)
 from estimation.maze_compare import (DETERMINISTIC, METHODS, SENSOR_MODELS, MazeSetup, compare_localizers,
-                                     markdown_table)
+                                     markdown_table, reliability_table)
 from estimation.compare import write_rows
 from estimation.mcl import KLD, Recovery
 from estimation.record import log_localization_summary, log_map, log_walk
@@ -26,6 +26,7 @@ from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
 from .reports import log_report
 
+WALKS = ("random", "active")
 #: An HMM over K cells keeps K x K transition matrices, one per action: 5 K^2 doubles.
 MAX_CELLS = 4000
 #: the most particles MCL may use (a million poses and their 8 beams: about 200 MB at a time)
@@ -69,6 +70,10 @@ class LocalizeConfig:
                          high_open=True)
     record_seeds: int = option(1, "record the full picture (clouds, rays, beliefs) of the first this many seeds",
                                low=0, high=100_000)
+    walk: list = option(["random"], "how the robot moves: random (among the moves its rangefinders see open), "
+                        "active (the move whose next belief has the least expected entropy, on the grid HMM's "
+                        "belief; the dual policy's information step), or both: random,active", item=str,
+                        choices=WALKS)
 
     def check(self) -> None:
         try:
@@ -98,8 +103,54 @@ class LocalizeConfig:
                          model_noise=dict(sigma_hit=self.sigma_hit, p_short=0.05, p_max=0.02, p_rand=0.05))
 
 
+def active_chooser(setup: MazeSetup, cfg: LocalizeConfig):
+    """A ``chooser(seed)`` for :func:`estimation.maze_compare.compare_localizers`: each walk's robot
+    keeps the grid HMM's belief over cells (the maze POMDP's filter on the wall symbols it reads)
+    and takes, among the moves its rangefinders see open, one whose next belief has the least
+    expected entropy (ties drawn at random, seeded) — the dual policy's information step."""
+    import numpy as np
+
+    from learning.pomdp import expected_entropy, maze_pomdp
+    from estimation.maze_compare import open_moves
+    from sim.maze_model import read_symbol
+
+    lay = setup.lay
+    model = maze_pomdp(lay, slip=cfg.slip, flip=cfg.flip, goal_terminal=False,
+                       start=np.full(lay.n_free, 1.0 / lay.n_free))
+
+    def factory(seed: int):
+        rng = np.random.default_rng([seed, 0xAC71])
+        state: dict = {"b": None, "a": None, "t": -1}
+
+        def choose(t: int, obs, info) -> int:
+            z = read_symbol(obs, lay.cell_size)
+            if state["b"] is None:  # the start: the prior, then the first reading
+                b = model.start if cfg.global_localization else np.eye(lay.n_free)[lay.cell_index(info["cell"])]
+                post = b * model.O[0, :, z]
+                b = post / post.sum() if post.sum() > 0 else b
+            else:
+                b = state["b"] if t == state["t"] + 1 else state["b"] @ model.T[0]  # a kidnap's "stay" between
+                b, _ = model.update(b, state["a"], z)
+            moves = open_moves(obs, lay.cell_size) or [1, 2, 3, 4]
+            h = expected_entropy(model, b)[moves]
+            best = [m for m, v in zip(moves, h) if v <= h.min() + 1e-12]
+            a = int(best[int(rng.integers(len(best)))])
+            state.update(b=b, a=a, t=t)
+            return a
+        return choose
+    return factory
+
+
+def label(rows: list[dict], walk: str, several: bool) -> list[dict]:
+    """Rows of one kind of walk: with several kinds, each method is named with its walk."""
+    return [{**r, "method": f"{r['method']}-{walk}", "walk": walk} if several else r for r in rows]
+
+
 def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None):
     """Compare the methods; record to ``out/stem.rrd``, the table to ``stem.csv`` and ``stem.json``.
+    With several ``walk`` kinds every method runs on each kind's walks (from the same seeds), the
+    rows named ``METHOD-KIND``; the first kind's walks are the ones pictured in the recording.
+    Returns ``(results by walk kind, rows, recording)``.
 
     Each walk is recorded as soon as every method has finished it. Ctrl-C or SIGTERM keeps the
     finished walks, writes the table over them, and raises :class:`~testbed.interrupt.Interrupted`."""
@@ -112,49 +163,68 @@ def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, me
     recovery = Recovery(cfg.alpha_slow, cfg.alpha_fast) if cfg.recovery != "off" else None
     seeds = list(range(cfg.seed, cfg.seed + cfg.seeds))
     recorded = set(seeds[:cfg.record_seeds])
+    kinds, several = list(cfg.walk), len(cfg.walk) > 1
     clouds: dict = {}
-    finished = []  # the result over the walks done so far
+    finished: dict = {}  # walk kind -> the result over its walks done so far
 
     def keep(method, seed, t, mcl):
         if method == "mcl" and seed in recorded:
             clouds.setdefault(seed, []).append((mcl.pf.particles.copy(), mcl.pf.weights.copy()))
 
-    def walk_done(i, so_far):
-        with deferred():
-            if so_far.seeds[i] in recorded:
-                log_walk(recorder, so_far, i, setup, clouds.pop(so_far.seeds[i], None))
-            finished[:] = [so_far]
+    def walk_done(kind):
+        def done(i, so_far):
+            with deferred():
+                if kind == kinds[0] and so_far.seeds[i] in recorded:
+                    log_walk(recorder, so_far, i, setup, clouds.pop(so_far.seeds[i], None))
+                finished[kind] = so_far
+        return done
 
-    def finish(result):
-        rows = result.rows()
+    def finish(results):
+        rows = [r for kind, res in results.items() for r in label(res.rows(), kind, several)]
         log_localization_summary(recorder, rows, DETERMINISTIC)
         log_report(recorder, markdown_table(rows))
         write_rows(rows, rrd.with_suffix(".csv"))
         write_rows(rows, rrd.with_suffix(".json"))
         return rows
 
+    results = {}
     with Recorder(rrd, metadata=meta, blueprint=blueprint("localize", seed=cfg.seed)) as recorder:
         log_map(recorder, setup.lay)
         try:
-            result = compare_localizers(setup, cfg.methods, seeds, steps=cfg.steps, global_=cfg.global_localization,
-                                        kidnap=cfg.kidnap, particles=None if kld else int(cfg.particles), kld=kld,
-                                        recovery=recovery, both=cfg.recovery == "both", sensor=cfg.sensor_model,
-                                        flip=cfg.flip, callback=keep, on_walk=walk_done, progress=progress)
+            for kind in kinds:
+                results[kind] = compare_localizers(
+                    setup, cfg.methods, seeds, steps=cfg.steps, global_=cfg.global_localization, kidnap=cfg.kidnap,
+                    particles=None if kld else int(cfg.particles), kld=kld, recovery=recovery,
+                    both=cfg.recovery == "both", sensor=cfg.sensor_model, flip=cfg.flip,
+                    callback=keep if kind == kinds[0] else None, on_walk=walk_done(kind),
+                    chooser=active_chooser(setup, cfg) if kind == "active" else None, progress=progress)
         except KeyboardInterrupt:
-            done = finished[0] if finished else None
-            k = len(done.walks) if done else 0
-            recorder.progress.update(seeds_done=k, seeds=cfg.seeds, recorded_seeds=[s for s in seeds[:k] if s in recorded])
+            k = sum(len(r.walks) for r in finished.values())
+            total = cfg.seeds * len(kinds)
+            done_first = len(finished[kinds[0]].walks) if kinds[0] in finished else 0
+            recorder.progress.update(seeds_done=k, seeds=total,
+                                     recorded_seeds=[s for s in seeds[:done_first] if s in recorded])
             if not k:
-                raise Interrupted(f"before the first of {cfg.seeds} walks was done; the recording "
+                raise Interrupted(f"before the first of {total} walks was done; the recording "
                                   f"{rrd} holds its setup only") from None
-            rows = finish(done)
-            raise Interrupted(f"after {k} of {cfg.seeds} seeds; kept the recording {rrd} and the "
+            rows = finish(finished)
+            raise Interrupted(f"after {k} of {total} seeds; kept the recording {rrd} and the "
                               f"table over the finished seeds, {rrd.with_suffix('.csv')}",
-                              report=describe(cfg) + f" (interrupted: {k} of {cfg.seeds} seeds)\n\n"
+                              report=describe(cfg) + f" (interrupted: {k} of {total} seeds)\n\n"
                               + markdown_table(rows)) from None
-        rows = finish(result)
+        rows = finish(results)
         recorder.progress["recorded_seeds"] = seeds[:cfg.record_seeds]
-    return result, rows, rrd
+    return results, rows, rrd
+
+
+def calibration(results: dict) -> str:
+    """The reliability table of MCL's and the HMM's reported probability of their cell, per walk kind."""
+    parts = []
+    for kind, res in results.items():
+        table = reliability_table(res)
+        if table:
+            parts.append((f"{kind} walk:\n" if len(results) > 1 else "") + table)
+    return "\n\n".join(parts)
 
 
 def describe(cfg: LocalizeConfig) -> str:
@@ -162,7 +232,8 @@ def describe(cfg: LocalizeConfig) -> str:
     kid = f", kidnapped at step {cfg.kidnap}" if cfg.kidnap is not None else ""
     parts = "KLD-sampling" if cfg.particles == "kld" else f"{int(cfg.particles):,} particles"
     parts += {"off": "", "on": ", recovery", "both": ", with and without recovery"}[cfg.recovery]
-    return (f"Maze localisation on {cfg.layout}: {mode}{kid}; {cfg.seeds} walk{'s' if cfg.seeds > 1 else ''} of {cfg.steps} moves, slip "
+    walk = " and ".join(cfg.walk) + " walk" + ("s" if len(cfg.walk) > 1 else "")
+    return (f"Maze localisation on {cfg.layout}: {mode}{kid}; {cfg.seeds} seeds of {cfg.steps} moves ({walk}), slip "
             f"{cfg.slip}, range noise σ {cfg.range_sigma} m + {cfg.range_outliers:.0%} outliers of each kind; "
             f"MCL: {parts}, {cfg.sensor_model} model")
 

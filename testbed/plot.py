@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from estimation.record import read_cloud, read_estimates, read_map, read_identification, read_localization, recorded_runs
-from learning.record import read_learning
+from learning.record import read_learning, read_navigation
 
 
 def _pyplot():
@@ -118,6 +118,48 @@ def _localize(plt, rec):
     return fig
 
 
+def _navigate(plt, rec):
+    """Success and steps to the goal per policy (from the table kept in the recording), and one
+    seed's belief over the maze at a few steps, for the dual policy (else the first recorded)."""
+    from sim.layouts import load_layout
+    from sim.maze_model import belief_image
+    from .navigate import DETERMINISTIC
+    nav = read_navigation(rec)
+    summary = nav["summary"]
+    names = list(summary)
+    fig = plt.figure(figsize=(12, 5.5))
+    grid = fig.add_gridspec(2, 5)
+    ax = fig.add_subplot(grid[0, :2])
+    ok = [100 * summary[n][DETERMINISTIC.index("success")] for n in names]
+    ax.bar(range(len(names)), ok, color="C2")
+    ax.set_xticks(range(len(names)), names, fontsize=8, rotation=30)
+    ax.set(ylim=(0, 105), ylabel="reached the goal %", title="success")
+    ax = fig.add_subplot(grid[1, :2])
+    med = [summary[n][DETERMINISTIC.index("steps_median")] for n in names]
+    mean = [summary[n][DETERMINISTIC.index("steps_mean")] for n in names]
+    ci = [summary[n][DETERMINISTIC.index("steps_ci")] for n in names]
+    x = np.arange(len(names))
+    ax.bar(x - 0.2, med, 0.4, label="median", color="C0")
+    ax.bar(x + 0.2, mean, 0.4, yerr=np.nan_to_num(ci), label="mean, 95% CI", color="C1")
+    ax.set_xticks(x, names, fontsize=8, rotation=30)
+    ax.set(ylabel="moves to the goal", title="steps (runs that reached it)")
+    ax.legend(fontsize=7)
+    if nav["runs"]:
+        seed, runs = next(iter(nav["runs"].items()))
+        policy = "dual" if "dual" in runs else next(iter(runs))
+        beliefs = runs[policy].get("beliefs")
+        lay = load_layout(rec.metadata.get("config", {}).get("layout", "labyrinth"))
+        if beliefs is not None and beliefs.shape[1] == lay.n_free:
+            T = len(beliefs)
+            steps = sorted({0, 1, min(3, T - 1), min(8, T - 1), min(15, T - 1), T - 1})[:6]
+            for k, step in enumerate(steps):
+                a = fig.add_subplot(grid[k // 3, 2 + k % 3])
+                a.imshow(belief_image(lay, beliefs[step]))
+                a.set(title=f"{policy}, seed {seed}: move {step}", xticks=[], yticks=[])
+    fig.suptitle(f"navigation on the belief ({rec.metadata.get('config', {}).get('layout', '')})", fontsize=10)
+    return fig
+
+
 def _identify(plt, rec):
     ident = read_identification(rec)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.5))
@@ -185,6 +227,8 @@ def plot(recs: list, out: Path, *, window: int = 20) -> Path:
     elif kind == "sweep":
         from .sweep import read_summary_curves
         fig = _sweep(plt, recs[0], window) if read_summary_curves(recs[0]) else _sweep_bars(plt, recs[0])
+    elif kind == "navigate" and read_navigation(recs[0]) is not None:
+        fig = _navigate(plt, recs[0])
     elif kind == "identify" and read_identification(recs[0]) is not None:
         fig = _identify(plt, recs[0])
     else:

@@ -10,7 +10,7 @@ import json
 import math
 
 from estimation.record import read_identification, read_localization, read_summary, recorded_runs
-from learning.record import read_learning
+from learning.record import read_learning, read_navigation
 from sim.recording import Recording
 
 def _fmt(v: float) -> str:
@@ -101,6 +101,17 @@ def summarise(rec: Recording) -> str:
                          + ", ".join(next(iter(loc["seeds"].values()))["poses"]))
         for method, values in loc["summary"].items():
             lines.append(f"  {method}: success {100 * values[0]:.0f}%, RMSE after converging {_fmt(values[2])} m")
+    nav = read_navigation(rec)
+    if nav is not None:
+        from .navigate import DETERMINISTIC
+        if nav["runs"]:
+            seeds = list(nav["runs"])
+            lines.append(f"  navigation: seeds {seeds[0]}…{seeds[-1]} recorded ({len(seeds)}), policies "
+                         + ", ".join(next(iter(nav["runs"].values()))))
+        for policy, values in nav["summary"].items():
+            v = dict(zip(DETERMINISTIC, values.tolist()))
+            lines.append(f"  {policy}: success {100 * v['success']:.0f}%, median steps {_fmt(v['steps_median'])}, "
+                         f"discounted return {_fmt(v['return'])}")
     ident = read_identification(rec)
     if ident is not None:
         lines.append(f"  MCMC: {len(ident['damping'])} samples")

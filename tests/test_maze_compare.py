@@ -123,7 +123,8 @@ def test_the_recorded_cloud_reads_back(tmp_path, layout):
     from testbed import localize
 
     cfg = localize.LocalizeConfig(layout=layout, steps=4, seeds=1, particles="200", methods=["mcl", "hmm"])
-    result, rows, rrd = localize.run(cfg, out=tmp_path, stem="loc")
+    results, rows, rrd = localize.run(cfg, out=tmp_path, stem="loc")
+    result = results["random"]
     rec = read_recording(rrd)
     loc = read_localization(rec)
     assert set(loc["seeds"][0]["poses"]) == {"mcl", "hmm"}

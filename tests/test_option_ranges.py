@@ -14,7 +14,7 @@ from contextlib import contextmanager
 
 import pytest
 
-from testbed import estimate, identify, learn, localize
+from testbed import estimate, identify, learn, localize, navigate
 from testbed.config import ConfigError, _allowed, from_dict
 
 #: the smallest runs of each experiment; the field under test is set on top
@@ -25,6 +25,8 @@ SMALL = {
     localize.LocalizeConfig: dict(layout="grid3x3", methods=["mcl", "hmm", "ukf"], seeds=1, steps=3,
                                   particles="50", min_particles=10, max_particles=200, record_seeds=1),
     identify.IdentifyConfig: dict(steps=10, samples=10, burn_in=2),
+    navigate.NavigateConfig: dict(layout="grid3x3", seeds=1, max_steps=3, policies=["qmdp", "dual", "pbvi"],
+                                  pbvi_beliefs=5, pbvi_tol=0.5),
 }
 #: fields whose ends need a companion setting to be valid at all (checked across fields)
 COMPANION = {
@@ -90,7 +92,7 @@ def _cut_after(seconds: float):
 
 
 RUN = {learn.LearnConfig: learn.run, estimate.EstimateConfig: estimate.run, localize.LocalizeConfig: localize.run,
-       identify.IdentifyConfig: identify.run}
+       identify.IdentifyConfig: identify.run, navigate.NavigateConfig: navigate.run}
 
 
 CASES = [(cls, f, kind, side, value, taken) for cls, f, kind in _numeric_fields() for side, value, taken in _ends(f, kind)]

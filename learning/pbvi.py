@@ -1,0 +1,142 @@
+"""Point-based value iteration on a tabular POMDP: Perseus (Spaan & Vlassis, 2005).
+
+The value function is a set of alpha vectors, V(b) = max_k α_k · b, each with its action.
+A point-based backup at belief b makes the best vector there:
+
+    α_a = R[a] + γ Σ_z P_{a,z} α_{k*(a,z)},   k*(a,z) = argmax_k (b P_{a,z}) · α_k
+    backup(b) = argmax_a α_a · b,             P_{a,z}[s, s'] = T[a, s, s'] O[a, s', z]
+
+Perseus backs up a fixed set of beliefs, gathered by simulating random actions from the
+start belief, in random order, skipping those an earlier backup of the stage already
+improved; each stage's value never falls at any belief of the set. Starting from the
+lower bound min R / (1 − γ), every vector is the value of a policy, so V(b) never exceeds
+the true optimum, nor the MDP's V(b) = Σ_s b(s) V_MDP(s).
+
+    from learning.pbvi import pbvi
+    alphas = pbvi(model, n_beliefs=500, seed=0)
+    alphas.value(model.start), alphas.action(b)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .pomdp import POMDP
+
+
+@dataclass(frozen=True)
+class AlphaVectors:
+    """A value function as alpha vectors ``vectors`` (K, S), each the value of ``actions[k]`` first."""
+
+    vectors: np.ndarray
+    actions: np.ndarray
+    stages: int = 0  # Perseus stages run
+    converged: bool = False
+
+    def value(self, b: np.ndarray) -> float:
+        return float(np.max(self.vectors @ b))
+
+    def action(self, b: np.ndarray) -> int:
+        return int(self.actions[int(np.argmax(self.vectors @ b))])
+
+    def action_values(self, b: np.ndarray, n_actions: int) -> np.ndarray:
+        """Per action, the best value of a vector that starts with it (−inf where none does)."""
+        v = self.vectors @ b
+        out = np.full(n_actions, -np.inf)
+        np.maximum.at(out, self.actions, v)
+        return out
+
+
+def belief_points(model: POMDP, n: int, *, seed: int | np.random.Generator | None = None,
+                  horizon: int = 30) -> np.ndarray:
+    """``n`` distinct beliefs reached by random actions from the start belief (restarting after
+    ``horizon`` steps or a terminal state), the start belief first: shape (n, S)."""
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    S, A, Z = model.n_states, model.n_actions, model.n_observations
+    out = [model.start.copy()]
+    seen = {model.start.round(9).tobytes()}
+    attempts = 0
+    while len(out) < n and attempts < 50 * n:
+        s = int(rng.choice(S, p=model.start))
+        b = model.start.copy()
+        for _ in range(horizon):
+            attempts += 1
+            a = int(rng.integers(A))
+            s = int(rng.choice(S, p=model.T[a, s]))
+            z = int(rng.choice(Z, p=model.O[a, s]))
+            b, _ = model.update(b, a, z)
+            if model.terminal[s]:
+                break
+            b = model.condition(b)
+            key = b.round(9).tobytes()
+            if key not in seen:
+                seen.add(key)
+                out.append(b.copy())
+                if len(out) == n:
+                    break
+    return np.array(out)
+
+
+def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = None, max_stages: int = 1000,
+         tol: float = 1e-6, batch: int = 8, seed: int | np.random.Generator | None = None) -> AlphaVectors:
+    """Perseus on ``beliefs`` (default: :func:`belief_points` of ``n_beliefs``) until no belief's
+    value rises by more than ``tol`` in a stage, or ``max_stages``; ``batch`` beliefs are backed
+    up at a time."""
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    B = belief_points(model, n_beliefs, seed=rng) if beliefs is None else np.asarray(beliefs, dtype=np.float64)
+    if B.ndim != 2 or B.shape[1] != model.n_states or len(B) < 1:
+        raise ValueError(f"beliefs must be (n, S) = (n, {model.n_states}) with n >= 1, got shape {B.shape}")
+    A, S, Z = model.n_actions, model.n_states, model.n_observations
+    g = model.gamma
+    # P[a, z, s, s'] = γ T[a, s, s'] O[a, s', z], once: every backup is then two contractions
+    P = g * model.T[:, None, :, :] * np.transpose(model.O, (0, 2, 1))[:, :, None, :]
+    R = model.R
+    low = R.min() / (1.0 - g) if g < 1.0 else R.min()
+    V = np.full((1, S), low)
+    acts = np.zeros(1, dtype=np.int64)
+    values = B @ V.T
+    for stage in range(1, max_stages + 1):
+        old = values.max(axis=1)  # V(b) for each belief of the set
+        new_V: list[np.ndarray] = []
+        new_a: list[np.ndarray] = []
+        best = np.full(len(B), -np.inf)  # V'(b) so far this stage
+        done = np.zeros(len(B), dtype=bool)
+        todo = np.arange(len(B))
+        slack = 1e-12 * (1.0 + np.abs(old))
+        while len(todo):
+            # a few beliefs at a time, backed up together: the randomised order of Perseus, with
+            # numpy's work in batches rather than one small contraction per belief
+            pick = rng.choice(todo, size=min(batch, len(todo)), replace=False)
+            alphas, a = _backup(B[pick], V, P, R)
+            worse = np.einsum("ks,ks->k", alphas, B[pick]) < old[pick]
+            if worse.any():  # no better than before there: keep the old best vector
+                k = np.argmax(B[pick[worse]] @ V.T, axis=1)
+                alphas[worse], a[worse] = V[k], acts[k]
+            new_V.append(alphas)
+            new_a.append(a)
+            best = np.maximum(best, (B @ alphas.T).max(axis=1))
+            done[pick] = True  # backed up: V'(b) >= V(b), whatever the last bit of a dot product says
+            todo = np.nonzero(~done & (best < old - slack))[0]
+        V, acts = np.concatenate(new_V), np.concatenate(new_a)
+        # keep only the vectors that are the best at some belief of the set: V is unchanged on the
+        # set, and every later backup costs in proportion to the vectors kept
+        keep = np.unique(np.argmax(B @ V.T, axis=1))
+        V, acts = V[keep], acts[keep]
+        values = B @ V.T
+        if np.max(values.max(axis=1) - old) <= tol:
+            return AlphaVectors(V, acts, stage, True)
+    return AlphaVectors(V, acts, max_stages, False)
+
+
+def _backup(Bs: np.ndarray, V: np.ndarray, P: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The point-based backup at each belief of ``Bs`` (m, S) (see the module docstring):
+    ``(α (m, S), their actions (m,))``."""
+    W = np.einsum("bs,azst->bazt", Bs, P)  # b P_{a,z}: (m, A, Z, S')
+    k = np.argmax(W @ V.T, axis=3)  # the best vector for each (b, a, z)
+    alphas = R + np.einsum("azst,bazt->bas", P, V[k])  # (m, A, S)
+    a = np.argmax(np.einsum("bas,bs->ba", alphas, Bs), axis=1)
+    return alphas[np.arange(len(Bs)), a], a
