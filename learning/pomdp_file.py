@@ -51,7 +51,7 @@ class _Statement:
         self.keyword, self.line, self.tokens = keyword, line, tokens
 
 
-def _statements(text: str) -> list[_Statement]:
+def _statements(text: str, source: str) -> list[_Statement]:
     out: list[_Statement] = []
     for n, raw in enumerate(text.splitlines(), start=1):
         toks = _TOKEN.findall(raw.split("#", 1)[0])
@@ -65,8 +65,8 @@ def _statements(text: str) -> list[_Statement]:
         elif out:
             out[-1].tokens += [(t, n) for t in toks]
         else:
-            raise PomdpFileError(f"line {n}: expected a preamble line such as 'discount: 0.95', got token "
-                                 f"{head!r}")
+            raise PomdpFileError(f"{source}:{n}: expected a preamble line such as 'discount: 0.95' (token "
+                                 f"{head!r})")
     return out
 
 
@@ -112,7 +112,7 @@ class _Reader:
         return toks
 
     def read(self, text: str) -> POMDP:
-        statements = _statements(text)
+        statements = _statements(text, self.path)
         pre = {}
         for st in statements:
             if st.keyword in _PREAMBLE or st.keyword.startswith("start "):

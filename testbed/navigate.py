@@ -162,7 +162,7 @@ def make_policies(cfg: NavigateConfig, world: World) -> tuple[dict, dict]:
             try:
                 agent = load_agent(path, env)
             except ValueError as exc:
-                raise ConfigError(f"--policies {name}: {exc}") from None
+                raise ConfigError(f"--policies: {exc}") from None
             finally:
                 env.close()
             out[name] = MostLikelyState(agent.q)
