@@ -92,8 +92,6 @@ def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = Non
         raise ValueError(f"beliefs must be (n, S) = (n, {model.n_states}) with n >= 1, got shape {B.shape}")
     A, S, Z = model.n_actions, model.n_states, model.n_observations
     g = model.gamma
-    # P[a, z, s, s'] = γ T[a, s, s'] O[a, s', z], once: every backup is then two contractions
-    P = g * model.T[:, None, :, :] * np.transpose(model.O, (0, 2, 1))[:, :, None, :]
     R = model.R
     low = R.min() / (1.0 - g) if g < 1.0 else R.min()
     V = np.full((1, S), low)
@@ -111,7 +109,7 @@ def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = Non
             # a few beliefs at a time, backed up together: the randomised order of Perseus, with
             # numpy's work in batches rather than one small contraction per belief
             pick = rng.choice(todo, size=min(batch, len(todo)), replace=False)
-            alphas, a = _backup(B[pick], V, P, R)
+            alphas, a = _backup(B[pick], V, model)
             worse = np.einsum("ks,ks->k", alphas, B[pick]) < old[pick]
             if worse.any():  # no better than before there: keep the old best vector
                 k = np.argmax(B[pick[worse]] @ V.T, axis=1)
@@ -132,11 +130,15 @@ def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = Non
     return AlphaVectors(V, acts, max_stages, False)
 
 
-def _backup(Bs: np.ndarray, V: np.ndarray, P: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _backup(Bs: np.ndarray, V: np.ndarray, model: POMDP) -> tuple[np.ndarray, np.ndarray]:
     """The point-based backup at each belief of ``Bs`` (m, S) (see the module docstring):
-    ``(α (m, S), their actions (m,))``."""
-    W = np.einsum("bs,azst->bazt", Bs, P)  # b P_{a,z}: (m, A, Z, S')
+    ``(α (m, S), their actions (m,))``. P_{a,z} = T_a diag(O_a[:, z]) is never formed: b P_{a,z} is
+    (b T_a) ∘ O_a[:, z], and Σ_z P_{a,z} α_z is T_a (Σ_z O_a[:, z] ∘ α_z)."""
+    T, O, g = model.T, model.O, model.gamma
+    pred = np.einsum("bs,ast->bat", Bs, T)  # b T_a: (m, A, S')
+    W = pred[:, :, None, :] * np.transpose(O, (0, 2, 1))[None]  # b P_{a,z} / γ: (m, A, Z, S')
     k = np.argmax(W @ V.T, axis=3)  # the best vector for each (b, a, z)
-    alphas = R + np.einsum("azst,bazt->bas", P, V[k])  # (m, A, S)
+    inner = np.einsum("azt,bazt->bat", np.transpose(O, (0, 2, 1)), V[k])  # Σ_z O_a[:, z] ∘ α_k(a,z): (m, A, S')
+    alphas = model.R + g * np.einsum("ast,bat->bas", T, inner)  # (m, A, S)
     a = np.argmax(np.einsum("bas,bs->ba", alphas, Bs), axis=1)
     return alphas[np.arange(len(Bs)), a], a
