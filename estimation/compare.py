@@ -43,13 +43,20 @@ PARTICLE_FILTERS = ("pf", "apf")
 def make_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int = 1000, **pf_kwargs) -> Filter:
     """A :class:`~estimation.filters.Filter` by name (``kf``, ``ekf``, ``ukf``, ``pf``, ``apf``) set
     up for ``run``'s prior; the particle filters are seeded from the run's own filter seed."""
+    return filter_for(name, problem, run.x0_mean, run.P0, seed=pf_kwargs.pop("seed", run.filter_seed),
+                      n_particles=n_particles, **pf_kwargs)
+
+
+def filter_for(name: str, problem: CartProblem, x0: np.ndarray, P0: np.ndarray, *, seed=None,
+               n_particles: int = 1000, **pf_kwargs) -> Filter:
+    """A :class:`~estimation.filters.Filter` by name for the prior N(x0, P0) (``seed``: the particle
+    filters' ``SeedSequence``, ``Generator`` or int)."""
     if name in ("pf", "apf"):
-        return particle(problem.assumed, problem.sensor, problem.scenario.disturbance_std, run.x0_mean, run.P0,
-                        n_particles, seed=pf_kwargs.pop("seed", run.filter_seed), auxiliary=name == "apf",
-                        **pf_kwargs)
+        return particle(problem.assumed, problem.sensor, problem.scenario.disturbance_std, x0, P0, n_particles,
+                        seed=seed, auxiliary=name == "apf", **pf_kwargs)
     if name not in BASELINES:
         raise ValueError(f"filter must be one of {list(FILTERS)}, got {name!r}")
-    return BASELINES[name](problem.assumed, problem.sensor, problem.Q, run.x0_mean, run.P0)
+    return BASELINES[name](problem.assumed, problem.sensor, problem.Q, x0, P0)
 
 
 def applicable(name: str, scenario: str | Scenario) -> bool:

@@ -66,8 +66,9 @@ class MazeSetup:
 
     def __post_init__(self):
         kw = {f"range_{k}": v for k, v in self.noise.items()}
+        # no TimeLimit: a walk or a run is as long as its caller says (Maze-v0's registered limit is 200)
         self.env = self.env if self.env is not None else gym.make("testbed/Maze-v0", layout=self.layout,
-                                                                   slip=self.slip, **kw)
+                                                                   slip=self.slip, max_episode_steps=None, **kw)
         self.lay = load_layout(self.layout)
         self.walls = WallMap(self.lay)
         self.table = RangeTable(self.env.unwrapped.model, self.walls)

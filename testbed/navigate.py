@@ -63,7 +63,9 @@ class NavigateConfig:
     flip: float = option(0.1, "the HMM's and the POMDP's sensor model: probability that a wall bit is misread",
                          low=0.0, high=0.5, high_open=True)
     sigma_hit: float = option(0.15, "MCL's range model: hit sigma (m)", low=0.001, high=10.0)
-    gamma: float = option(0.95, "discount of the returns and of the planners", low=0.0, high=1.0, high_open=True)
+    gamma: float = option(0.99, "discount of the returns and of the planners (0.95 hides a goal 60 moves away: "
+                          "its reward falls below what slipping into walls costs on the way)", low=0.0, high=1.0,
+                          high_open=True)
     threshold: float = option(0.5, "dual: the normalised belief entropy at and above which it moves to learn "
                               "where it is", low=0.0, high=1.0)
     pbvi_beliefs: int = option(500, "pbvi: belief points", low=1, high=10_000)
