@@ -45,7 +45,7 @@ def test_the_oracle_takes_the_shortest_way_without_slip():
         assert ep.success and ep.steps == abs(goal[0] - start[0]) + abs(goal[1] - start[1])
         q = navigate.run_episode(cfg, world, "qmdp", policies["qmdp"], seed)
         assert q.success and q.steps == ep.steps  # from the known start, exact readings: the same way
-        assert ep.discounted_return == pytest.approx(sum(r * 0.95**t for t, r in enumerate(ep.rewards)))
+        assert ep.discounted_return == pytest.approx(sum(r * cfg.gamma**t for t, r in enumerate(ep.rewards)))
 
 
 @pytest.fixture(scope="module")
