@@ -396,3 +396,47 @@ def read_identification(rec) -> dict | None:
                if f"/{IDENTIFY}/{name}" in rec.entities}
     return {"damping": rec.series("mcmc/damping")[1][:, 0], "sigma": rec.series("mcmc/sigma")[1][:, 0],
             "summary": summary}
+
+
+# -- closed-loop control -------------------------------------------------------------------------
+CONTROL = "control"
+CONTROL_COLUMNS = ("truth", "reference", "estimate", "force", "cost")
+
+
+def log_control_run(recorder: Recorder, run) -> None:
+    """One closed-loop run (:mod:`estimation.closed_loop`) under ``/control/<scenario>/seed<k>/<estimator>``
+    on the ``step`` timeline: ``truth``, ``reference`` and ``estimate`` (position, velocity: the
+    estimate the controller acted on), ``force`` and ``cost``."""
+    base = f"{CONTROL}/{run.scenario}/seed{run.seed}/{run.estimator.replace(':', '-')}"
+    steps = np.arange(len(run.costs))
+    for name, values in (("truth", run.truth), ("reference", run.reference), ("estimate", run.estimate),
+                         ("force", run.forces), ("cost", run.costs)):
+        recorder.columns(f"{base}/{name}", values, step=steps)
+    recorder.flush()
+
+
+def log_control_rows(recorder: Recorder, rows: list[dict], keys) -> None:
+    """``/control/summary/<scenario>/<estimator>``: the figures ``keys`` of each row, at step 0."""
+    for row in rows:
+        recorder.log(f"{CONTROL}/summary/{row['scenario']}/{row['estimator'].replace(':', '-')}",
+                     rr.Scalars([float(row.get(k, math.nan)) for k in keys]), step=0)
+
+
+def read_control(rec) -> dict | None:
+    """``{"runs": {(scenario, seed, estimator): {name: array}}, "summary": {(scenario, estimator): [...]}}``
+    from a closed-loop recording; None when it holds none."""
+    prefix = f"/{CONTROL}/"
+    runs: dict = {}
+    summary = {}
+    for entity in rec.entities:
+        if not entity.startswith(prefix):
+            continue
+        parts = entity[len(prefix):].split("/")
+        if parts[0] == "summary" and len(parts) == 3:
+            summary[(parts[1], parts[2])] = rec.series(entity)[1][-1]
+        elif len(parts) == 4 and parts[1].startswith("seed") and parts[3] in CONTROL_COLUMNS:
+            key = (parts[0], int(parts[1][4:]), parts[2])
+            runs.setdefault(key, {})[parts[3]] = rec.series(entity)[1]
+    if not runs and not summary:
+        return None
+    return {"runs": dict(sorted(runs.items())), "summary": summary}

@@ -24,6 +24,7 @@ def blueprint(kind: str, *, seed: int = 0) -> rrb.Blueprint:
                      rrb.Spatial2DView(origin=f"/localize/{seed}/hmm", name="HMM belief"),
                      rrb.TimeSeriesView(origin=f"/localize/{seed}", name="poses",
                                         contents=[f"/localize/{seed}/truth", f"/localize/{seed}/*/pose"])],
+        "control": [rrb.TimeSeriesView(origin="/control", name="positions: truth, reference, estimate")],
         "navigate": [rrb.Spatial2DView(origin=f"/navigate/{seed}/qmdp/belief/map", name=f"seed {seed}: QMDP's belief"),
                      rrb.TimeSeriesView(origin=f"/navigate/{seed}", name="localisation error",
                                         contents=[f"/navigate/{seed}/*/error"])],

@@ -20,7 +20,7 @@ from sim.recording import RecordingError, read_recording
 
 from estimation.maze_compare import markdown_table as markdown_table_localize
 
-from . import estimate, identify, learn, localize, navigate
+from . import control, estimate, identify, learn, localize, navigate
 from .config import add_options, from_sources, load_toml
 from .errors import CliError
 
@@ -164,6 +164,18 @@ def _run_localize(args) -> int:
     if calibration:
         print("\nCalibration: the probability each method gives its cell, against how often that cell is right\n")
         print(calibration)
+    print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
+    print(open_hint([rrd]))
+    return 0
+
+
+# -- control -----------------------------------------------------------------------------------
+def _run_control(args) -> int:
+    cfg = _config(args, control.ControlConfig)
+    _, rows, rrd = control.run(cfg, out=args.out, stem=f"control-{stamp()}", progress=progress_on(args))
+    print(f"The cart tracking a {cfg.target} target in closed loop, {cfg.controller} controller (Q = diag({cfg.q_pos}, "
+          f"{cfg.q_vel}), R = {cfg.r}), {cfg.seeds} seeds of {cfg.steps} steps\n")
+    print(control.markdown_table(rows))
     print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
     print(open_hint([rrd]))
     return 0
@@ -482,6 +494,8 @@ COMMANDS = {
                  "compare the particle filter with filterpy's Kalman filters on the cart"),
     "localize": (partial(_add_run_options, cls=localize.LocalizeConfig), _run_localize,
                  "localise the maze robot: MCL against the grid HMM and a UKF"),
+    "control": (partial(_add_run_options, cls=control.ControlConfig), _run_control,
+                "the cart tracked in closed loop on each estimator's estimate: what estimation costs in control"),
     "navigate": (partial(_add_run_options, cls=navigate.NavigateConfig), _run_navigate,
                  "the maze robot acts on its belief: QMDP, most likely cell, voting, the dual, PBVI, a learned "
                  "agent, against the oracle"),
@@ -498,4 +512,4 @@ COMMANDS = {
     "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
 }
 #: Subcommands that write into --out.
-WRITES = ("demo", "learn", "estimate", "localize", "identify", "navigate")
+WRITES = ("demo", "learn", "estimate", "localize", "identify", "navigate", "control")

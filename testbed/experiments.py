@@ -9,7 +9,7 @@ third entry, where there is one, shortens the config of a run recorded only in p
 
 from __future__ import annotations
 
-from . import estimate, identify, learn, localize, navigate
+from . import control, estimate, identify, learn, localize, navigate
 
 EXPERIMENTS = {
     "learn": (learn.LearnConfig, learn.run, learn.prefix_config),
@@ -17,7 +17,8 @@ EXPERIMENTS = {
     "localize": (localize.LocalizeConfig, localize.run, localize.prefix_config),
     "identify": (identify.IdentifyConfig, identify.run, identify.prefix_config),
     "navigate": (navigate.NavigateConfig, navigate.run, navigate.prefix_config),
+    "control": (control.ControlConfig, control.run, control.prefix_config),
 }
 
 #: per experiment, entities a partial recording holds that its shortened re-run cannot reproduce
-PARTIAL_IGNORE = {"estimate": estimate.PARTIAL_IGNORE}
+PARTIAL_IGNORE = {"estimate": estimate.PARTIAL_IGNORE, "control": control.PARTIAL_IGNORE}

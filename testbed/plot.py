@@ -18,7 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
-from estimation.record import read_cloud, read_estimates, read_map, read_identification, read_localization, recorded_runs
+from estimation.record import (read_cloud, read_control, read_estimates, read_identification, read_localization,
+                               read_map, recorded_runs)
 from learning.record import read_learning, read_navigation
 
 
@@ -115,6 +116,29 @@ def _localize(plt, rec):
             a.plot(*truth[step, :2], "o", mfc="none", mec="limegreen", ms=9, mew=1.5)
             a.set(title=f"move {step}: {len(poses):,} particles", xticks=[], yticks=[], aspect="equal")
     fig.suptitle(f"maze localisation ({rec.metadata.get('config', {}).get('layout', '')})", fontsize=10)
+    return fig
+
+
+def _control(plt, rec):
+    """Per scenario, the first recorded seed: the reference and the true position under each
+    estimator (left), the force (right)."""
+    ctl = read_control(rec)
+    scenarios = sorted({sc for sc, _, _ in ctl["runs"]})
+    fig, axes = plt.subplots(len(scenarios), 2, figsize=(12, 2.8 * len(scenarios)), squeeze=False)
+    for row, sc in zip(axes, scenarios):
+        seed = min(s for c, s, _ in ctl["runs"] if c == sc)
+        runs = {e: v for (c, s, e), v in ctl["runs"].items() if c == sc and s == seed}
+        ref = next(iter(runs.values()))["reference"][:, 0]
+        row[0].plot(ref, "k--", lw=1, label="reference")
+        for j, (e, v) in enumerate(sorted(runs.items())):
+            row[0].plot(v["truth"][:, 0], color=f"C{j}", lw=1, label=f"cart on {e}")
+            row[1].plot(v["force"][:, 0], color=f"C{j}", lw=0.8, label=e)
+        row[0].set(ylabel="position (m)", title=f"{sc}, seed {seed}: tracking")
+        row[1].set(ylabel="force (N)", title="the controller's force")
+        row[0].legend(fontsize=7)
+    for ax in axes[-1]:
+        ax.set_xlabel("step")
+    fig.suptitle("closed-loop control of the cart on each estimate", fontsize=10)
     return fig
 
 
@@ -227,6 +251,8 @@ def plot(recs: list, out: Path, *, window: int = 20) -> Path:
     elif kind == "sweep":
         from .sweep import read_summary_curves
         fig = _sweep(plt, recs[0], window) if read_summary_curves(recs[0]) else _sweep_bars(plt, recs[0])
+    elif kind == "control" and read_control(recs[0]) is not None:
+        fig = _control(plt, recs[0])
     elif kind == "navigate" and read_navigation(recs[0]) is not None:
         fig = _navigate(plt, recs[0])
     elif kind == "identify" and read_identification(recs[0]) is not None:

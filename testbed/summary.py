@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 
-from estimation.record import read_identification, read_localization, read_summary, recorded_runs
+from estimation.record import read_control, read_identification, read_localization, read_summary, recorded_runs
 from learning.record import read_learning, read_navigation
 from sim.recording import Recording
 
@@ -101,6 +101,13 @@ def summarise(rec: Recording) -> str:
                          + ", ".join(next(iter(loc["seeds"].values()))["poses"]))
         for method, values in loc["summary"].items():
             lines.append(f"  {method}: success {100 * values[0]:.0f}%, RMSE after converging {_fmt(values[2])} m")
+    ctl = read_control(rec)
+    if ctl is not None:
+        from .control import DETERMINISTIC as CTL
+        for (sc, est), values in ctl["summary"].items():
+            v = dict(zip(CTL, values.tolist()))
+            lines.append(f"  {sc} {est}: cost per step {_fmt(v['cost'])} ({_fmt(v['ratio'])} x truth), RMS error "
+                         f"{_fmt(v['rms_error'])} m")
     nav = read_navigation(rec)
     if nav is not None:
         from .navigate import DETERMINISTIC

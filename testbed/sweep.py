@@ -64,6 +64,9 @@ METRICS = {
     "estimate": [("rmse", False), ("vel_rmse", False), ("nees", None), ("nis", None), ("loglik", True)],
     "localize": [("success", True), ("rmse", False), ("converge", False), ("heading_deg", False)],
     "identify": [("damping_error", False), ("damping", None), ("sigma", None), ("tuned_rmse", False)],
+    "control": [("cost", False), ("ratio", False), ("rms_error", False), ("saturated", False),
+                ("estimator_rmse", False)],
+    "navigate": [("success", True), ("steps_median", False), ("return", True), ("error", False)],
 }
 
 
@@ -342,6 +345,19 @@ def _experiment_metrics(experiment: str, cfg, out: Path, probe_every: int) -> tu
         return _flat(rows, ["method"] if len(rows) > 1 else [],
                      {"success": "success", "rmse": "rmse", "converge": "converge_median",
                       "heading_deg": "heading_deg"}), None
+    if experiment == "control":
+        from . import control
+        _, rows, _ = control.run(cfg, out=out, stem="cell")
+        several = {"scenario": len(cfg.scenarios), "estimator": len(cfg.estimators)}
+        return _flat(rows, [k for k, n in several.items() if n > 1],
+                     {"cost": "cost", "ratio": "ratio", "rms_error": "rms_error", "saturated": "saturated",
+                      "estimator_rmse": "estimator_rmse"}), None
+    if experiment == "navigate":
+        from . import navigate
+        _, rows, _ = navigate.run(cfg, out=out, stem="cell")
+        return _flat(rows, ["policy"] if len(rows) > 1 else [],
+                     {"success": "success", "steps_median": "steps_median", "return": "return",
+                      "error": "error"}), None
     from . import identify
     post, comparison, _ = identify.run(cfg, out=out, stem="cell")
     s = post.summary()
