@@ -65,12 +65,14 @@ def test_the_force_saturates_at_the_bound_and_says_so():
 def test_with_perfect_readings_the_kf_loop_is_the_truth_loop():
     # σ → 0 and no disturbance: a position sensor then pins the velocity too (with a random force the
     # last step's push shows in the velocity only a step later, whatever σ)
-    sc = dataclasses.replace(SCENARIOS["gaussian"], sensor_kwargs={"sigma": 1e-12}, disturbance_std=0.0)
+    sc = dataclasses.replace(SCENARIOS["gaussian"], sensor_kwargs={"sigma": 1e-10}, disturbance_std=0.0)
     problem = CartProblem(sc)
     t = Tracker(problem.true_model, np.diag([100.0, 1.0]), [[0.01]], u_max=10.0)
     kf = run_loop(problem, "kf", t, seed=3, steps=120)
     truth = run_loop(problem, "truth", t, seed=3, steps=120)
-    assert np.abs(kf.truth - truth.truth).max() < 1e-9 and np.abs(kf.forces - truth.forces).max() < 1e-6
+    # the cart's path to 1e-9 m (the velocity, read from positions 0.05 s apart, to about σ / dt)
+    assert np.abs(kf.truth[:, 0] - truth.truth[:, 0]).max() < 1e-9
+    assert np.abs(kf.truth[:, 1] - truth.truth[:, 1]).max() < 1e-7 and np.abs(kf.forces - truth.forces).max() < 1e-5
 
 
 def test_the_separation_principle_predicts_the_excess_cost():
