@@ -13,8 +13,11 @@ Recommended import::
   ``TrueOnlineSARSALambda`` (``lam``, ``trace``), and ``TDLambda`` / ``TrueOnlineTDLambda``
   for prediction;
 - loops (:mod:`learning.train`): ``train``, ``evaluate``, ``train_seeds``;
+- linear agents on tile-coded features (:mod:`learning.linear`): semi-gradient SARSA,
+  Q-learning, Expected SARSA, SARSA(λ) and true online SARSA(λ);
 - planning baselines (:mod:`learning.planning`): value iteration and policy evaluation
-  from a model, used to check what the agents learn.
+  from a model, used to check what the agents learn; POMDPs (:mod:`learning.pomdp`,
+  :mod:`learning.pbvi`, :mod:`learning.belief_policies`).
 """
 
 from .agents import (AGENTS, SARSA, DoubleQLearning, ExpectedSARSA, MonteCarloControl, QLearning, TabularAgent,
@@ -24,9 +27,12 @@ from .traces import (LAMBDA_AGENTS, SARSALambda, TDLambda, TrueOnlineSARSALambda
                      WatkinsQLambda)
 from .train import EvalResult, SeedsResult, TrainResult, evaluate, train, train_seeds
 
-AGENTS.update(LAMBDA_AGENTS)  # make_agent and load_agent know them by name
+from .linear import LINEAR_AGENTS, LINEAR_OF  # noqa: E402
 
-__all__ = ["AGENTS", "LAMBDA_AGENTS", "SARSA", "SARSALambda", "TDLambda", "TrueOnlineSARSALambda",
+AGENTS.update(LAMBDA_AGENTS)  # make_agent and load_agent know them by name
+AGENTS.update(LINEAR_AGENTS)
+
+__all__ = ["AGENTS", "LAMBDA_AGENTS", "LINEAR_AGENTS", "LINEAR_OF", "SARSA", "SARSALambda", "TDLambda", "TrueOnlineSARSALambda",
            "TrueOnlineTDLambda", "WatkinsQLambda", "Constant", "DoubleQLearning", "EpsilonGreedy", "EvalResult", "ExpectedSARSA",
            "Exponential", "Greedy", "Linear", "MonteCarloControl", "QLearning", "SeedsResult", "Softmax",
            "TabularAgent", "TrainResult", "check_agent_fits", "evaluate", "load_agent", "make_agent", "train",

@@ -64,10 +64,13 @@ class TabularAgent:
         if not math.isfinite(q_init):
             raise ValueError(f"q_init must be finite, got {q_init!r}")
         self.n_states, self.n_actions = int(n_states), int(n_actions)
-        self.alpha, self.gamma, self.omega, self.q_init = float(alpha), float(gamma), omega, float(q_init)
+        # ω as a Python float: a numpy float32 would be written to the agent file as a string
+        self.omega = None if omega is None else float(omega)
+        self.alpha, self.gamma, self.q_init = float(alpha), float(gamma), float(q_init)
         self.policy = policy if policy is not None else EpsilonGreedy(0.1)
-        # a Generator is drawn from as it is; only an int seed can be saved with the agent
-        self.seed = None if isinstance(seed, np.random.Generator) else seed
+        # a Generator is drawn from as it is; only an int seed can be saved with the agent (a numpy
+        # integer as a Python int: JSON would write it as a string, which no Generator takes back)
+        self.seed = None if isinstance(seed, np.random.Generator) else int(seed) if isinstance(seed, np.integer) else seed
         self.rng = np.random.default_rng(seed)
         self.q = np.full((self.n_states, self.n_actions), self.q_init)
         self.visits = np.zeros((self.n_states, self.n_actions), dtype=np.int64)
@@ -322,6 +325,9 @@ def load_agent(path: str | Path, env=None) -> TabularAgent:
         raise ValueError(f"{path}: not a testbed agent file (it holds Python objects, not numbers)") from None
     except Exception as exc:
         raise ValueError(f"{path}: not a testbed agent file (a damaged .npz archive: {type(exc).__name__})") from None
+    raw = sorted(k for k, v in arrays.items() if not isinstance(v, np.ndarray))
+    if raw:  # np.load hands back the bytes of a member that is not a .npy file
+        raise ValueError(f"{path}: not a testbed agent file (member {raw[0]!r} is not a numpy array)")
     if not isinstance(arrays, dict) or "meta" not in arrays:
         raise ValueError(f"{path}: not a testbed agent file (no 'meta' field)")
     try:
@@ -340,8 +346,7 @@ def load_agent(path: str | Path, env=None) -> TabularAgent:
         _field(meta, key, path)
     try:
         policy = policy_from_dict(hp.pop("policy"))
-        extra = {"first_visit": hp.pop("first_visit")} if "first_visit" in hp else {}
-        agent = make_agent(algorithm, n_s, n_a, policy=policy, **hp, **extra)
+        agent = make_agent(algorithm, n_s, n_a, policy=policy, **hp)  # Monte Carlo's first_visit among them
     except (KeyError, TypeError, ValueError) as exc:
         raise ValueError(f"{path}: field 'hyperparameters' does not make a {algorithm} agent ({exc})") from None
     shape = (agent.n_states, agent.n_actions)
@@ -374,6 +379,9 @@ def check_agent_fits(agent: TabularAgent, env, source: str = "agent") -> None:
     knows its world, ``env`` is that world (id, keyword arguments, layout)."""
     n_s = getattr(env.observation_space, "n", None)
     n_a = getattr(env.action_space, "n", None)
+    if getattr(agent, "linear", False):  # its observation: the active indices of its features
+        nvec = getattr(env.observation_space, "nvec", None)
+        n_s = int(nvec[0]) if nvec is not None and len(set(np.ravel(nvec).tolist())) == 1 else None
     if (n_s, n_a) != (agent.n_states, agent.n_actions):
         raise ValueError(f"{source}: Q-table is {agent.n_states} states x {agent.n_actions} actions, "
                          f"the environment has {n_s} x {n_a}")

@@ -81,6 +81,24 @@ def check_discrete(env: gym.Env) -> tuple[int, int]:
     return int(obs.n), int(act.n)
 
 
+def check_spaces(env: gym.Env, agent) -> None:
+    """The env's spaces must be the agent's: ``Discrete`` states of its table, or, for a linear agent
+    (:mod:`learning.linear`), the active feature indices of a tile coder of its features."""
+    act = env.action_space
+    if getattr(agent, "linear", False):
+        obs = env.observation_space
+        if not (isinstance(obs, spaces.MultiDiscrete) and np.all(obs.nvec == agent.n_states)
+                and isinstance(act, spaces.Discrete)):
+            raise ValueError(f"a linear agent of {agent.n_states} features needs the active tile indices as its "
+                             f"observation (sim.tiles.TileObservation) and Discrete actions, got {obs} and {act}")
+        if int(act.n) != agent.n_actions:
+            raise ValueError(f"agent has {agent.n_actions} actions, the env {act.n}")
+        return
+    n_s, n_a = check_discrete(env)
+    if (n_s, n_a) != (agent.n_states, agent.n_actions):
+        raise ValueError(f"agent table is {agent.n_states}x{agent.n_actions}, env spaces are {n_s}x{n_a}")
+
+
 def _mask(info: dict):
     return info.get("action_mask")
 
@@ -100,9 +118,7 @@ def train(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None 
     ``callback(episode, stats)`` is called after every episode with its return,
     length and parameter.
     """
-    n_s, n_a = check_discrete(env)
-    if (n_s, n_a) != (agent.n_states, agent.n_actions):
-        raise ValueError(f"agent table is {agent.n_states}x{agent.n_actions}, env spaces are {n_s}x{n_a}")
+    check_spaces(env, agent)
     if episodes < 0:
         raise ValueError(f"episodes must be >= 0, got {episodes}")
     returns, params, walls = np.zeros(episodes), np.zeros(episodes), np.zeros(episodes)
@@ -143,7 +159,7 @@ def train(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None 
 def evaluate(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None = None,
              max_steps: int | None = None, success: Callable = default_success) -> EvalResult:
     """Run the greedy policy; ties are broken by a Generator of ``seed``, not the agent's own."""
-    check_discrete(env)
+    check_spaces(env, agent)
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}")
     rng = np.random.default_rng(seed)

@@ -67,7 +67,8 @@ def box_bins(env: gym.Env, bins: int | list[int], low: list[float], high: list[f
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high)) and np.all(high > low)):
         raise ValueError(f"bounds must be finite with high > low, got low={low.tolist()} high={high.tolist()}")
     selected = spaces.Box(low, high, dtype=np.float64)
-    clipped = TransformObservation(env, lambda o: np.clip(np.asarray(o, dtype=np.float64)[dims], low, high), selected)
+    # float64 whatever the env's dtype: the bounds are float64 arrays, and np.clip promotes to them
+    clipped = TransformObservation(env, lambda o: np.clip(np.asarray(o)[dims], low, high), selected)
     out = DiscretizeObservation(clipped, bins=bins if isinstance(bins, int) else tuple(int(b) for b in bins))
     out.discretizer_spec = {"type": "box_bins", "bins": bins, "low": low.tolist(), "high": high.tolist(), "dims": dims}
     return out
@@ -96,7 +97,10 @@ class MazeCells(gym.ObservationWrapper):
         if self.headings == 1:
             return index
         width = 2 * math.pi / self.headings
-        return index * self.headings + int(((obs[4] + width / 2) % (2 * math.pi)) // width)
+        # a yaw a hair clockwise of the first bin's edge wraps to a hair under 2π, which rounds up to 2π:
+        # it lies in the last bin, not in bin `headings` (the next cell's first)
+        turn = int(((obs[4] + width / 2) % (2 * math.pi)) // width)
+        return index * self.headings + min(turn, self.headings - 1)
 
 
 def cart_discretizer(env: gym.Env, force_levels: int = 5, error_bins: int = 9, velocity_bins: int = 9,
@@ -148,7 +152,10 @@ def discretize(env: gym.Env, spec: dict | None) -> gym.Env:
         return box_bins(env, **kwargs)
     if kind == "cart":
         return cart_discretizer(env, **kwargs)
-    raise ValueError(f"unknown discretiser type {kind!r} (known: maze_cells, box_bins, cart)")
+    if kind == "tiles":
+        from .tiles import tiles_for
+        return tiles_for(env, kwargs["features"], kwargs["n_tilings"], kwargs.get("hash_size"))
+    raise ValueError(f"unknown discretiser type {kind!r} (known: maze_cells, box_bins, cart, tiles)")
 
 
 #: The discretiser a tabular agent gets on each of the testbed's envs when none is chosen.

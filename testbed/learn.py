@@ -6,6 +6,7 @@ Q-table) and its saved agent, ``out/<stem>-<algorithm>.rrd`` and ``.npz``.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import tomllib
 from dataclasses import dataclass, replace
@@ -16,9 +17,12 @@ import gymnasium as gym
 import sim  # noqa: F401  (registers the environments)
 from learning import (AGENTS, LAMBDA_AGENTS, Constant, EpsilonGreedy, Exponential, Greedy, Linear, Softmax, TabularAgent, evaluate,
                       make_agent, train)
+from learning.linear import LINEAR_AGENTS, LINEAR_OF
+from learning.linear import TRACES as LINEAR_TRACES
 from learning.traces import TRACES
 from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table, read_learning
 from sim.discretize import DISCRETIZERS, MazeCells, make_discretizer
+from sim.tiles import tiles_for
 from sim.recording import Recorder, RecordRun, claim_path
 
 from .blueprints import blueprint
@@ -37,7 +41,9 @@ class LearnConfig:
     env_kwargs: dict = option({}, "the env's keyword arguments ([env_kwargs] in TOML, --kw on the command line)",
                               cli=False)
     discretizer: str = option("auto", "observation/action discretiser (auto: by env id)", choices=DISCRETIZERS)
-    algorithm: list = option(["q-learning"], "agents to train, comma-separated", item=str, choices=tuple(AGENTS))
+    algorithm: list = option(["q-learning"], "agents to train, comma-separated (with --features tiles: sarsa, "
+                             "q-learning, expected-sarsa, sarsa-lambda or true-online-sarsa, linear)", item=str,
+                             choices=tuple(a for a in AGENTS if a not in LINEAR_AGENTS))
     policy: str = option("epsilon-greedy", "behaviour policy while training", choices=POLICIES)
     epsilon: float = option(1.0, "epsilon-greedy: exploration rate at the start", low=0.0, high=1.0)
     epsilon_end: float = option(0.05, "epsilon-greedy: exploration rate after decay-episodes", low=0.0, high=1.0)
@@ -45,7 +51,9 @@ class LearnConfig:
     tau_end: float = option(0.1, "softmax: temperature after decay-episodes", low=0.0, high=1e6, low_open=True)
     decay: str = option("linear", "schedule of epsilon or tau over episodes", choices=DECAYS)
     decay_episodes: int = option(150, "episodes over which epsilon or tau decays", low=1, high=10_000_000)
-    alpha: float = option(0.2, "step size", low=0.0, high=1.0, low_open=True)
+    alpha: float = option(0.2, "step size; with --features tiles the step of the whole estimate, each of the "
+                          "--tilings active weights moving by alpha/tilings, as in Sutton & Barto (tabular agents: "
+                          "at most 1)", low=0.0, high=64.0, low_open=True)
     gamma: float = option(0.95, "discount factor", low=0.0, high=1.0)
     omega: float = option(None, "visit-count step size alpha = 1/n^omega instead of a constant alpha",
                           kind=float, optional=True, low=0.0, high=1.0, low_open=True)
@@ -58,6 +66,16 @@ class LearnConfig:
     max_steps: int = option(None, "cut episodes off after this many steps (on top of the env's TimeLimit)",
                             kind=int, optional=True, low=1, high=10_000_000)
     seed: int = option(0, "master seed: training resets, agent, evaluation", low=0, high=2**32 - 1)
+    features: str = option("none", "none: a tabular agent on the discretiser's states; tiles:AxB…: a linear agent "
+                           "on tile-coded features, A x B … tiles per dimension (MountainCar: position, velocity; "
+                           "Cart-v0: tracking error, velocity; Maze-v0: x, y, yaw)")
+    tilings: int = option(8, "tilings of --features tiles (a power of 2; the book advises 4 x the dimensions)",
+                          low=1, high=64)
+    hash_size: int = option(None, "tiles: hash the features into a table of this many (none: one weight per tile)",
+                            kind=int, optional=True, low=1, high=100_000_000)
+    time_limit: int = option(None, "the env's episode limit: none keeps its registered TimeLimit, 0 removes it "
+                             "(the book's Mountain Car has none), N sets it to N steps", kind=int, optional=True,
+                             low=0, high=10_000_000)
 
     def check(self) -> None:
         if self.env not in gym.registry:
@@ -66,6 +84,23 @@ class LearnConfig:
             raise ConfigError(f"env = {self.env!r}: not a registered environment"
                               + (f" (did you mean {', '.join(close)}?)" if close else ""))
         check_env_kwargs(self.env, self.env_kwargs)
+        if self.features != "none":
+            if not self.features.startswith("tiles:"):
+                raise ConfigError(f"--features {self.features!r}: must be none or tiles:AxB… (tiles per dimension)")
+            if self.tilings & (self.tilings - 1):
+                raise ConfigError(f"--tilings = {self.tilings}: must be a power of 2 (1, 2, 4, 8, 16, 32, 64)")
+            other = [a for a in self.algorithm if a not in LINEAR_OF]
+            if other:
+                raise ConfigError(f"--algorithm {','.join(other)}: no linear version; with --features tiles use "
+                                  f"{', '.join(LINEAR_OF)}")
+            if self.alpha > self.tilings:
+                raise ConfigError(f"--alpha = {self.alpha}: must be <= --tilings ({self.tilings}): each weight's "
+                                  f"step alpha/tilings at most 1")
+            if self.omega is not None:
+                raise ConfigError("--omega: the linear agents use a constant alpha; drop --omega")
+        elif self.alpha > 1.0:
+            raise ConfigError(f"--alpha = {self.alpha}: tabular agents need alpha in (0, 1] (above 1 only with "
+                              "--features tiles)")
         traced = [a for a in self.algorithm if a in LAMBDA_AGENTS]
         if traced and self.omega is not None:
             raise ConfigError(f"--omega: the trace agents ({', '.join(traced)}) use a constant alpha; "
@@ -120,6 +155,18 @@ def check_env_kwargs(env_id: str, kwargs: dict) -> None:
                               f"like its default {default!r}")
 
 
+#: worlds whose every reward is negative, where reaching the end is the success (not a positive reward)
+REACH_IS_SUCCESS = ("MountainCar-v0", "CliffWalking-v1")
+
+
+def success_of(env_id: str):
+    """How an evaluation episode counts as a success in ``env_id``."""
+    from learning.train import default_success
+    if env_id in REACH_IS_SUCCESS:
+        return lambda terminated, reward, info: bool(terminated)
+    return default_success
+
+
 def make_policy(cfg: LearnConfig):
     def schedule(start: float, end: float):
         if cfg.decay == "constant":
@@ -139,13 +186,32 @@ def build(cfg: LearnConfig, algorithm: str, recorder: Recorder | None = None) ->
     """The world (recorded when a recorder is given: innermost, so it sees the raw actions) and a
     fresh agent. ``ConfigError`` for a world a tabular agent cannot use."""
     try:
-        env = gym.make(cfg.env, **cfg.env_kwargs)
+        spec = gym.spec(cfg.env)
+        if cfg.time_limit is not None:  # 0: no TimeLimit at all
+            spec = dataclasses.replace(spec, max_episode_steps=cfg.time_limit or None)
+        env = gym.make(spec, **cfg.env_kwargs)
     except gym.error.Error as exc:
         raise ConfigError(f"env {cfg.env!r}: {exc}") from None
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"env {cfg.env!r} with {cfg.env_kwargs}: {exc}") from None
     if recorder is not None:
         env = RecordRun(env, recorder, env_id=cfg.env, env_kwargs=cfg.env_kwargs)
+    if cfg.features != "none":
+        try:
+            env = tiles_for(env, cfg.features, cfg.tilings, cfg.hash_size)
+        except ValueError as exc:
+            env.close()
+            raise ConfigError(f"--features: {exc}") from None
+        n_f, n_a = int(env.observation_space.nvec[0]), int(env.action_space.n)
+        extra = {"lam": cfg.lam} if algorithm in LAMBDA_AGENTS else {}
+        if algorithm == "sarsa-lambda":
+            if cfg.trace not in LINEAR_TRACES:
+                env.close()
+                raise ConfigError(f"--trace {cfg.trace}: the linear SARSA(lambda) takes {', '.join(LINEAR_TRACES)}")
+            extra["trace"] = cfg.trace
+        agent = make_agent(LINEAR_OF[algorithm], n_f, n_a, n_tilings=cfg.tilings, alpha=cfg.alpha, gamma=cfg.gamma,
+                           policy=make_policy(cfg), q_init=cfg.q_init, seed=cfg.seed, **extra)
+        return env, agent
     try:
         env = make_discretizer(env, cfg.discretizer, cfg.env)
     except ValueError as exc:
@@ -215,7 +281,8 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
             result = train(env, agent, cfg.episodes, seed=cfg.seed, max_steps=cfg.max_steps, callback=callback,
                            progress=progress)
             recorder.progress["phase"] = "evaluation"
-            evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps)
+            evaluation = evaluate(env, agent, cfg.eval_episodes, seed=cfg.seed + 10_000, max_steps=cfg.max_steps,
+                                  success=success_of(cfg.env))
         except KeyboardInterrupt:
             # the agent's own count: an interrupt between an episode's end and its callback leaves the
             # recorded curve one episode short of it

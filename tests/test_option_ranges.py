@@ -41,6 +41,8 @@ COMPANION = {
     ("LocalizeConfig", "kld_epsilon", "low"): dict(particles="kld"),
     ("LocalizeConfig", "kld_quantile", "low"): dict(particles="kld"),
     ("LearnConfig", "omega", "low"): dict(algorithm=["q-learning"]),
+    ("LearnConfig", "alpha", "high"): dict(env="MountainCar-v0", features="tiles:4x4", tilings=64,
+                                           algorithm=["sarsa"], time_limit=50),
     ("LearnConfig", "tau", "low"): dict(policy="softmax"),
     ("LearnConfig", "tau", "high"): dict(policy="softmax"),
     ("LearnConfig", "tau_end", "low"): dict(policy="softmax"),
