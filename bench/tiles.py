@@ -1,0 +1,154 @@
+"""Sutton & Barto's Mountain Car (Example 10.1, Figures 10.2 and 12.10) with the testbed's tile coder
+and linear agents, then tiles against binning on Cart-v0, and the cost per step.
+
+    python bench/tiles.py [--runs 100] [--lambda-runs 30] [--only sarsa,lambda,cart,cost] [--workers 2]
+
+The book's settings: gymnasium's MountainCar-v0 without its 200-step TimeLimit (its dynamics
+are the book's: velocity reset at the left bound, start x ~ U[−0.6, −0.4), the goal at
+x ≥ 0.5), 8 tilings of 8 × 8 over position × velocity, greedy (ε = 0), weights 0 (optimistic:
+every reward is −1), γ = 1. Reported: steps per episode averaged over the first 50 episodes and
+over the runs, with 95% CIs; α is given as α × 8 (the book's axis), each weight moving by α/8.
+Runs are spread over ``--workers`` processes; each run is seeded by its index.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import _isolate  # noqa: F401
+import numpy as np
+
+EPISODES = 50
+
+
+def _mountain_car():
+    import dataclasses
+
+    import gymnasium as gym
+
+    from sim.tiles import tiles_for
+    spec = dataclasses.replace(gym.spec("MountainCar-v0"), max_episode_steps=None)
+    return tiles_for(gym.make(spec), "tiles:8x8", 8)
+
+
+def one_run(args) -> np.ndarray:
+    """The first 50 episodes' lengths of one run: ``(algorithm, alpha, lam, seed)``."""
+    from learning import Greedy, train
+    from learning.linear import LinearSARSA, LinearSARSALambda
+    algo, alpha, lam, seed = args
+    env = _mountain_car()
+    n = int(env.observation_space.nvec[0])
+    if algo == "sarsa":
+        agent = LinearSARSA(n, 3, n_tilings=8, alpha=alpha, gamma=1.0, policy=Greedy(), seed=seed)
+    else:
+        agent = LinearSARSALambda(n, 3, n_tilings=8, alpha=alpha, gamma=1.0, lam=lam, trace="replacing",
+                                  policy=Greedy(), seed=seed)
+    return train(env, agent, EPISODES, seed=seed, max_steps=100_000).lengths
+
+
+def averaged(pool, algo: str, alpha: float, lam: float, runs: int) -> tuple[float, float]:
+    lengths = np.array(list(pool.map(one_run, [(algo, alpha, lam, s) for s in range(runs)])))
+    per_run = lengths.mean(axis=1)  # steps per episode over the first 50
+    return float(per_run.mean()), float(1.96 * per_run.std(ddof=1) / math.sqrt(runs))
+
+
+def sarsa_table(pool, runs: int) -> str:
+    lines = ["| α × 8 | steps per episode, first 50 episodes (95% CI) |", "|---:|---:|"]
+    for a8 in (0.1, 0.2, 0.5):
+        m, ci = averaged(pool, "sarsa", a8, 0.0, runs)
+        lines.append(f"| {a8} | {m:.1f} ± {ci:.1f} |")
+    return f"### one-step SARSA, {runs} runs\n\n" + "\n".join(lines)
+
+
+def lambda_table(pool, runs: int) -> str:
+    lams = (0.0, 0.68, 0.84, 0.92, 0.96, 0.98, 0.99)
+    alphas = (0.2, 0.4, 0.8, 1.2, 1.6)
+    lines = ["| λ | " + " | ".join(f"α×8 = {a}" for a in alphas) + " |", "|---:|" + "---:|" * len(alphas)]
+    for lam in lams:
+        cells = []
+        for a8 in alphas:
+            m, ci = averaged(pool, "lambda", a8, lam, runs)
+            cells.append(f"{m:.0f} ± {ci:.0f}")
+        lines.append(f"| {lam} | " + " | ".join(cells) + " |")
+    return (f"### SARSA(λ), replacing traces, {runs} runs: steps per episode over the first 50 episodes "
+            "(95% CI)\n\n" + "\n".join(lines))
+
+
+def cart_run(args) -> float:
+    """Final return (mean of the last 10% of episodes) of one seed: binning or tiles on Cart-v0."""
+    from testbed import learn
+    kind, seed, episodes = args
+    cfg = learn.LearnConfig(env="testbed/Cart-v0", episodes=episodes, decay_episodes=episodes * 2 // 3,
+                            eval_episodes=1, seed=seed, algorithm=["sarsa"], alpha=0.2, gamma=0.95)
+    if kind.startswith("tiles"):
+        spec, tilings = kind.split("/")
+        cfg = learn.LearnConfig(**{**cfg.__dict__, "features": spec, "tilings": int(tilings), "alpha": 0.3})
+    env, agent = learn.build(cfg, "sarsa")
+    from learning import train
+    r = train(env, agent, episodes, seed=seed, max_steps=200).returns
+    return float(r[-max(1, episodes // 10):].mean())
+
+
+def cart_table(pool, seeds: int, episodes: int) -> str:
+    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) |", "|---|---:|---:|"]
+    for kind, weights in (("binning 9 x 9 (the cart discretiser)", 81 * 5), ("tiles:2x2/8", 8 * 9 * 5),
+                          ("tiles:3x3/4", 4 * 16 * 5)):
+        key = "bins" if kind.startswith("binning") else kind
+        vals = np.array(list(pool.map(cart_run, [(key, s, episodes) for s in range(seeds)])))
+        rows.append(f"| {kind} | {weights} | {vals.mean():.2f} ± {1.96 * vals.std(ddof=1) / math.sqrt(seeds):.2f} |")
+    return f"### Cart-v0, SARSA, {seeds} seeds of {episodes} episodes of 200 steps\n\n" + "\n".join(rows)
+
+
+def cost() -> str:
+    import dataclasses
+
+    import gymnasium as gym
+
+    from learning import SARSA, EpsilonGreedy, train
+    from learning.linear import LinearSARSA
+    from sim.discretize import box_bins
+    spec = dataclasses.replace(gym.spec("MountainCar-v0"), max_episode_steps=None)
+    binned = box_bins(gym.make(spec), bins=[8, 8], low=[-1.2, -0.07], high=[0.6, 0.07])
+    tab = SARSA(64, 3, alpha=0.1, gamma=1.0, policy=EpsilonGreedy(0.1), seed=0)
+    tiled = _mountain_car()
+    lin = LinearSARSA(int(tiled.observation_space.nvec[0]), 3, n_tilings=8, alpha=0.5, gamma=1.0,
+                      policy=EpsilonGreedy(0.1), seed=0)
+    out = {}
+    for name, env, agent in (("tabular SARSA on 8 x 8 bins", binned, tab), ("linear SARSA on 8 tilings", tiled, lin)):
+        t0 = time.perf_counter()
+        r = train(env, agent, 5, seed=0, max_steps=2000)
+        out[name] = 1e6 * (time.perf_counter() - t0) / r.steps
+    a, b = out.values()
+    return ("### cost per step on MountainCar-v0 (features included, same run)\n\n"
+            + "\n".join(f"- {k}: {v:.1f} µs" for k, v in out.items()) + f"\n- ratio: {b / a:.2f}×")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=int, default=100)
+    p.add_argument("--lambda-runs", type=int, default=30)
+    p.add_argument("--cart-seeds", type=int, default=20)
+    p.add_argument("--cart-episodes", type=int, default=300)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--only", default="cost,sarsa,cart,lambda")
+    args = p.parse_args()
+    only = args.only.split(",")
+    with ProcessPoolExecutor(args.workers) as pool:
+        for part in only:
+            t0 = time.perf_counter()
+            if part == "cost":
+                text = cost()
+            elif part == "sarsa":
+                text = sarsa_table(pool, args.runs)
+            elif part == "lambda":
+                text = lambda_table(pool, args.lambda_runs)
+            else:
+                text = cart_table(pool, args.cart_seeds, args.cart_episodes)
+            print(text, f"\n\n({time.perf_counter() - t0:.0f} s)\n", flush=True)
+
+
+if __name__ == "__main__":
+    main()
