@@ -90,11 +90,10 @@ def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = Non
     B = belief_points(model, n_beliefs, seed=rng) if beliefs is None else np.asarray(beliefs, dtype=np.float64)
     if B.ndim != 2 or B.shape[1] != model.n_states or len(B) < 1:
         raise ValueError(f"beliefs must be (n, S) = (n, {model.n_states}) with n >= 1, got shape {B.shape}")
-    A, S, Z = model.n_actions, model.n_states, model.n_observations
     g = model.gamma
     R = model.R
     low = R.min() / (1.0 - g) if g < 1.0 else R.min()
-    V = np.full((1, S), low)
+    V = np.full((1, model.n_states), low)
     acts = np.zeros(1, dtype=np.int64)
     values = B @ V.T
     for stage in range(1, max_stages + 1):
