@@ -85,7 +85,7 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
         raise ValueError(f"proposal_scale must be > 0, got {proposal_scale!r}")
     if adapt and burn_in < 1:
         raise ValueError("adapt=True tunes the scale during burn-in: give burn_in >= 1")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)  # a Generator is returned as it is
     lp = float(log_density(x))
     if not math.isfinite(lp):
         raise ValueError(f"log_density(x0) must be finite, got {lp}")
@@ -109,8 +109,10 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
             bar.close()
             raise ValueError(f"log_density returned {lp_y} at iteration {i} (point {y.tolist()}): "
                              "it must be finite or -inf")
-        log_alpha = lp_y - lp + log_ratio_q if lp_y > -math.inf else -math.inf
-        accept = math.log(rng.random()) < log_alpha
+        # lp is finite, so lp_y = -inf gives -inf (or NaN against an infinite proposal ratio): rejected alike
+        log_alpha = lp_y - lp + log_ratio_q
+        u = rng.random()
+        accept = (math.log(u) if u > 0.0 else -math.inf) < log_alpha  # u = 0 is a draw a Generator can make
         if accept:
             x, lp = y, lp_y
         if i < burn_in:
@@ -137,14 +139,14 @@ def gibbs(conditionals: Sequence[Callable[[np.ndarray, np.random.Generator], flo
         raise ValueError(f"need one conditional per component: {x.size} components, {len(conditionals)} given")
     if n_samples < 1 or burn_in < 0:
         raise ValueError(f"n_samples must be >= 1 and burn_in >= 0, got {n_samples} and {burn_in}")
-    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    rng = np.random.default_rng(seed)  # a Generator is returned as it is
     out = np.empty((n_samples, x.size))
     for i in range(burn_in + n_samples):
         for j, draw in enumerate(conditionals):
             x[j] = draw(x, rng)
         if i >= burn_in:
             out[i - burn_in] = x
-    return MCMCResult(out, float("nan"))
+    return MCMCResult(out, math.nan)
 
 
 def _chain(chain) -> np.ndarray:
@@ -187,4 +189,4 @@ def split_rhat(chains: np.ndarray) -> float:
     W = parts.var(axis=1, ddof=1).mean()
     B = n * parts.mean(axis=1).var(ddof=1)
     var = (n - 1) / n * W + B / n
-    return float(math.sqrt(var / W)) if W > 0 else float("nan")
+    return float(math.sqrt(var / W)) if W > 0 else math.nan

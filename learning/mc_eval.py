@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
+from .policies import _clamp_allowed
 from .train import check_discrete
 
 
@@ -51,7 +52,9 @@ def mc_evaluate(env: gym.Env, pi: np.ndarray, episodes: int, *, gamma: float, fi
         s, _ = env.reset(seed=seed if ep == 0 else None, options=options)
         states, rewards = [], []
         for _ in range(max_steps):
-            a = min(int(np.searchsorted(cum[s], rng.random(), side="right")), n_a - 1)
+            # a row may sum to a rounding short of 1: a uniform past its end takes the last action
+            # the row allows, not a trailing action of probability 0
+            a = _clamp_allowed(int(np.searchsorted(cum[s], rng.random(), side="right")), pi[s])
             s2, r, terminated, truncated, _ = env.step(a)
             states.append(s)
             rewards.append(float(r))
@@ -72,7 +75,7 @@ def mc_evaluate(env: gym.Env, pi: np.ndarray, episodes: int, *, gamma: float, fi
             total[st] += returns[t]
             total_sq[st] += returns[t] ** 2
             counts[st] += 1
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore"):  # a state never visited: 0/0 is NaN (its totals are 0 too: no x/0)
         V = total / counts
         var = np.maximum(total_sq / counts - V**2, 0.0) * counts / np.maximum(counts - 1, 1)
         se = np.sqrt(var / counts)

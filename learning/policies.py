@@ -138,7 +138,7 @@ def greedy_action(row: list[float], u: float, mask=None) -> int:
             raise ValueError("action_mask allows no action")
         best = max(row[i] for i in allowed)
         ties = [i for i in allowed if row[i] == best]
-    return ties[0] if len(ties) == 1 else ties[int(u * len(ties))]
+    return ties[int(u * len(ties))]  # a single best: int(u) = 0 for u in [0, 1)
 
 
 class Policy:
@@ -148,7 +148,7 @@ class Policy:
 
     def __init__(self, schedule: Schedule | None = None):
         self.schedule = schedule
-        self.value = schedule(0) if schedule is not None else float("nan")
+        self.value = schedule(0) if schedule is not None else math.nan
 
     def set_episode(self, k: int) -> None:
         if self.schedule is not None:
@@ -166,7 +166,7 @@ class Greedy(Policy):
         super().__init__(None)
 
     def probs(self, q_row, mask=None) -> np.ndarray:
-        q = np.asarray(q_row, dtype=float)
+        q = np.asarray(q_row)  # compared only: any numeric dtype gives the same ties
         allowed = np.asarray(_allowed(len(q), mask))
         best = q[allowed].max()
         p = np.zeros(len(q))
@@ -200,12 +200,8 @@ class EpsilonGreedy(Policy):
     def select(self, q_row, u: float, mask=None) -> int:
         eps = self.value
         if u < eps:  # one uniform draw does both jobs: explore, and which action
-            allowed = _allowed(len(q_row), mask) if mask is not None else None
-            n = len(allowed) if allowed is not None else len(q_row)
-            if n == 0:  # else action 0 of no actions
-                raise ValueError(_NO_VALUES)
-            k = int(u / eps * n)
-            return allowed[k] if allowed is not None else k
+            allowed = _allowed(len(q_row), mask)  # refuses no actions, as greedy_action would
+            return allowed[int(u / eps * len(allowed))]
         return greedy_action(list(q_row), (u - eps) / (1.0 - eps), mask)
 
 

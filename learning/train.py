@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from tqdm import tqdm
 
 from .agents import TabularAgent
 from .policies import greedy_action
@@ -121,6 +120,7 @@ def train(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None 
     check_spaces(env, agent)
     if episodes < 0:
         raise ValueError(f"episodes must be >= 0, got {episodes}")
+    from tqdm import tqdm  # here: the command's help need not pay for it
     returns, params, walls = np.zeros(episodes), np.zeros(episodes), np.zeros(episodes)
     lengths = np.zeros(episodes, dtype=np.int64)
     bar = tqdm(total=episodes, unit="ep", leave=False, disable=not progress)

@@ -23,16 +23,10 @@ import os
 if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-import logging  # noqa: E402
-
 import gymnasium as gym  # noqa: E402
-import mujoco  # noqa: E402
 
-# MuJoCo's default warning handler appends to MUJOCO_LOG.TXT in the current directory whenever a
-# simulation goes unstable; route its warnings to Python logging instead (the envs report
-# instability through info["unstable"]). Only when nobody installed a handler before us.
-if mujoco.get_mju_user_warning() is None:
-    mujoco.set_mju_user_warning(logging.getLogger("mujoco").warning)
+# mujoco itself is imported by the worlds (sim.worlds), when an env is first made: registering
+# the environments and reading layouts need none of it
 
 from .layouts import Layout, load_layout, parse_layout, shipped_layouts  # noqa: E402
 

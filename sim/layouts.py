@@ -185,7 +185,7 @@ class Layout:
         head = [f"name: {self.name}"]
         grid = [list(row) for row in self.grid]
         r, c = self.start
-        if grid[r][c] == FREE:
+        if grid[r][c] in (FREE, START):  # drawn (parsed layouts keep their S), or a named square's header
             grid[r][c] = START
         else:
             head.append(f"start: {grid[r][c]}")
@@ -267,7 +267,7 @@ def parse_layout(text: str, *, name: str | None = None, source: str = "<layout>"
     if start in goals:
         raise ValueError(f"{source}: row {start[0]}, column {start[1]}: the start is a goal cell")
 
-    title = name or header.get("name", ("layout", 0))[0]
+    title = name or header.get("name", ("layout",))[0]
     layout = Layout(name=title, grid=grid, start=start, goals=frozenset(goals), cell_size=cell_size)
     reachable = layout.distances_to_goal()
     if start not in reachable:
@@ -286,14 +286,13 @@ def generate_maze(rows: int, cols: int, seed: int) -> str:
     ``numpy.random.default_rng(seed)``; the grid is ``(2·rows+1) × (2·cols+1)``
     cells with the start in the north-west room and the goal in the south-east one.
     """
-    if rows < 1 or cols < 1 or rows * cols < 2:
+    if rows < 1 or rows * cols < 2:  # rows >= 1 and cols < 1: the product is below 2 already
         raise ValueError(f"random maze size must be at least 1x2 rooms (start and goal apart), got {rows}x{cols}")
     rng = np.random.default_rng(seed)
     grid = [[WALL] * (2 * cols + 1) for _ in range(2 * rows + 1)]
     visited = np.zeros((rows, cols), dtype=bool)
     stack = [(0, 0)]
-    visited[0, 0] = True
-    grid[1][1] = FREE
+    visited[0, 0] = True  # its cell grid[1][1] is drawn with the start at the end
     while stack:
         r, c = stack[-1]
         options = [(dr, dc) for dr, dc in MOVES[1:]

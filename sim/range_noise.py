@@ -44,7 +44,8 @@ class BeamNoise:
             raise ValueError(f"z_max must be a positive number, got {z_max!r}")
         self.sigma_hit, self.p_short, self.lambda_short = float(sigma_hit), float(p_short), float(lambda_short)
         self.p_max, self.p_rand, self.z_max = float(p_max), float(p_rand), float(z_max)
-        self.p_hit = 1.0 - self.p_short - self.p_max - self.p_rand
+        # weights that sum to one can leave -6e-17 here (0.8 + 0.2): no hits, not a negative share
+        self.p_hit = max(0.0, 1.0 - self.p_short - self.p_max - self.p_rand)
 
     @property
     def exact(self) -> bool:
@@ -90,10 +91,12 @@ class BeamNoise:
         if self.p_rand:
             dens += self.p_rand / self.z_max
         with np.errstate(divide="ignore"):
-            out = np.array(np.log(dens), dtype=np.float64)
+            out = np.array(np.log(dens))  # dens is float64: an array, writable even when 0-d
             if at_max.any():  # the point mass: no echo, or a hit clipped to z_max (rare: only there)
-                hits = self.p_hit * _normal_sf(self.z_max, zt[at_max], self.sigma_hit) if self.sigma_hit else 0.0
-                out[at_max] = np.log(self.p_max + hits)
+                zt_max = zt[at_max]
+                # exact hits (sigma_hit = 0) reach z_max only from an expected range at or beyond it
+                hits = _normal_sf(self.z_max, zt_max, self.sigma_hit) if self.sigma_hit else zt_max >= self.z_max
+                out[at_max] = np.log(self.p_max + self.p_hit * hits)
         return out
 
 

@@ -18,12 +18,19 @@ Example::
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from .layouts import WALL, Layout, models_dir
+
+# MuJoCo's default warning handler appends to MUJOCO_LOG.TXT in the current directory whenever a
+# simulation goes unstable; route its warnings to Python logging instead (the envs report
+# instability through info["unstable"]). Only when nobody installed a handler before us.
+if mujoco.get_mju_user_warning() is None:
+    mujoco.set_mju_user_warning(logging.getLogger("mujoco").warning)
 
 #: Physics settings of the maze robot (SI units).
 ROBOT = dict(radius=0.3, half_height=0.1, mass=1.0, kv=40.0, kv_yaw=2.0, z=0.15, vmax=20.0, wmax=40.0)

@@ -14,8 +14,6 @@ import sys
 import threading
 from pathlib import Path
 
-from sim.recording.writer import OutputFolderError
-
 from . import commands
 from .config import ConfigError
 from .errors import CliError
@@ -28,7 +26,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only ``command``'s own options are set up (each imports its experiment): the
+    list of commands, ``--help`` and a usage error need none of them."""
     parser = _Parser(prog="testbed", description="Headless MuJoCo robotics testbed: tabular RL, particle "
                                                  "filters against Kalman filters, rerun recordings.")
     parser.add_argument("--debug", action="store_true", help="show tracebacks")
@@ -40,9 +40,15 @@ def build_parser() -> argparse.ArgumentParser:
                            help="folder the recordings land in (default: recordings/)")
         p.add_argument("--quiet", action="store_true", help="no progress bars or notes on stderr")
         p.add_argument("--debug", action="store_true", help="show tracebacks")
-        setup(p)
+        if command is None or name == command:
+            setup(p)
         p.set_defaults(run=run)
     return parser
+
+
+def command_of(argv: list[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first word that is one), or None."""
+    return next((a for a in argv if a in commands.COMMANDS), None)
 
 
 def check_out(out: Path) -> None:
@@ -62,8 +68,16 @@ def _terminate(signum, frame):  # SIGTERM unwinds like Ctrl-C, so open recording
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    command = command_of(argv)
     debug = "--debug" in argv
-    parser = build_parser()
+    try:
+        parser = build_parser(command or "")
+    except Exception as exc:  # an experiment module that cannot be imported (a broken install)
+        if debug:
+            raise
+        print(f"testbed {command}: error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}",
+              file=sys.stderr)
+        return 1
     args = parser.parse_args(argv)
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
@@ -83,8 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             raise
         if isinstance(exc, CliError):
             code = exc.code
-        elif isinstance(exc, (ConfigError, OutputFolderError)):
-            code = 2
+        elif isinstance(exc, ConfigError) or type(exc).__name__ == "OutputFolderError":
+            code = 2  # sim.recording's, matched by name: importing it here would load rerun for --help
         else:
             code = 1
         text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__

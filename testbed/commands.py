@@ -2,25 +2,18 @@
 
 Experiment subcommands take their options from the experiment's config dataclass
 (:mod:`testbed.config`); the others (replay, view, plot, diff, worlds, demo) are defined here.
+Nothing heavy is imported here: each setup and run imports what its command needs when it
+runs, so that ``testbed --help`` and usage errors answer at once.
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
-from functools import partial
 import time
 from pathlib import Path
 
-import gymnasium as gym
-
-import sim
-from sim.layouts import shipped_layouts
-from sim.recording import RecordingError, read_recording
-
-from estimation.maze_compare import markdown_table as markdown_table_localize
-
-from . import control, estimate, identify, learn, localize, navigate
 from .config import add_options, from_sources, load_toml
 from .errors import CliError
 
@@ -51,7 +44,15 @@ def _add_run_options(p: argparse.ArgumentParser, cls) -> None:
     p.add_argument("--config", type=Path, help="TOML file of options; options typed here win")
 
 
+def _run_options(module: str, cls_name: str):
+    """A setup that adds the options of ``module.cls_name`` (imported only when it is set up)."""
+    def setup(p: argparse.ArgumentParser) -> None:
+        _add_run_options(p, getattr(importlib.import_module(module, __package__), cls_name))
+    return setup
+
+
 def _read(path: Path):
+    from sim.recording import RecordingError, read_recording
     try:
         return read_recording(path)
     except RecordingError as exc:
@@ -75,6 +76,10 @@ def _setup_worlds(p: argparse.ArgumentParser) -> None:
 
 
 def _run_worlds(args) -> int:
+    import gymnasium as gym
+
+    import sim
+    from sim.layouts import shipped_layouts
     print("Layouts (testbed/Maze-v0 layout=...):")
     for name in shipped_layouts():
         lay = sim.load_layout(name)
@@ -95,6 +100,8 @@ def _setup_demo(p: argparse.ArgumentParser) -> None:
 def _run_demo(args) -> int:
     """Q-learning and SARSA on old_town, then PF against KF and UKF on the cart scenarios, all recorded."""
     from estimation.compare import markdown_table
+
+    from . import estimate, learn
     when = stamp()
     lcfg = learn.LearnConfig(algorithm=["q-learning", "sarsa"], seed=args.seed)
     note(args, f"[demo] q-learning and sarsa on Maze-v0 old_town, {lcfg.episodes} episodes each, every step recorded")
@@ -117,13 +124,15 @@ def _run_demo(args) -> int:
 
 # -- learn -------------------------------------------------------------------------------------
 def _setup_learn(p: argparse.ArgumentParser) -> None:
+    from . import learn
     _add_run_options(p, learn.LearnConfig)
     p.add_argument("--kw", action="append", metavar="KEY=VALUE",
                    help="an env keyword argument, a TOML literal (repeatable): --kw layout=grid3x3 --kw slip=0.2 "
                         "--kw is_slippery=false; on top of a config file's [env_kwargs]")
 
 
-def learn_config(args) -> learn.LearnConfig:
+def learn_config(args):
+    from . import learn
     cfg = _config(args, learn.LearnConfig)
     if args.kw:
         cfg.env_kwargs = {**cfg.env_kwargs, **learn.parse_kw(args.kw)}
@@ -132,6 +141,7 @@ def learn_config(args) -> learn.LearnConfig:
 
 
 def _run_learn(args) -> int:
+    from . import learn
     cfg = learn_config(args)
     learn.check_world(cfg)  # a world that cannot be made is refused before anything is said or written
     note(args, f"training {', '.join(cfg.algorithm)} on {cfg.env} {cfg.env_kwargs or ''} for {cfg.episodes} episodes")
@@ -146,6 +156,8 @@ def _run_learn(args) -> int:
 # -- estimate ----------------------------------------------------------------------------------
 def _run_estimate(args) -> int:
     from estimation.compare import markdown_table
+
+    from . import estimate
     cfg = _config(args, estimate.EstimateConfig)
     result, rrd, table = estimate.run(cfg, out=args.out, stem=f"estimate-{stamp()}", progress=progress_on(args))
     print(markdown_table(result.rows))
@@ -156,6 +168,9 @@ def _run_estimate(args) -> int:
 
 # -- localize ----------------------------------------------------------------------------------
 def _run_localize(args) -> int:
+    from estimation.maze_compare import markdown_table as markdown_table_localize
+
+    from . import localize
     cfg = _config(args, localize.LocalizeConfig)
     results, rows, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
     print(localize.describe(cfg) + "\n")
@@ -171,6 +186,7 @@ def _run_localize(args) -> int:
 
 # -- control -----------------------------------------------------------------------------------
 def _run_control(args) -> int:
+    from . import control
     cfg = _config(args, control.ControlConfig)
     _, rows, rrd = control.run(cfg, out=args.out, stem=f"control-{stamp()}", progress=progress_on(args))
     print(f"The cart tracking a {cfg.target} target in closed loop, {cfg.controller} controller (Q = diag({cfg.q_pos}, "
@@ -183,6 +199,7 @@ def _run_control(args) -> int:
 
 # -- navigate ----------------------------------------------------------------------------------
 def _run_navigate(args) -> int:
+    from . import navigate
     cfg = _config(args, navigate.NavigateConfig)
     if cfg.export_pomdp is not None:
         return _export_pomdp(cfg)
@@ -200,6 +217,8 @@ def _run_navigate(args) -> int:
 
 def _export_pomdp(cfg) -> int:
     from learning.pomdp_file import write_pomdp
+
+    from . import navigate
     world = navigate.World(cfg)
     path = Path(cfg.export_pomdp)
     if path.is_dir() or not path.parent.is_dir():
@@ -280,6 +299,7 @@ def _run_pomdp(args) -> int:
 
 # -- identify ----------------------------------------------------------------------------------
 def _run_identify(args) -> int:
+    from . import identify
     cfg = _config(args, identify.IdentifyConfig)
     post, comparison, rrd = identify.run(cfg, out=args.out, stem=f"identify-{stamp()}", progress=progress_on(args))
     print("Bayesian identification of the cart (models/cart.xml) from noisy positions\n")
@@ -363,7 +383,8 @@ def _run_view(args) -> int:
     _warn_truncated(rec)
     has_screen, why = screen()
     cmd = ["rerun", str(args.file)] if has_screen else ["rerun", "--web-viewer", str(args.file)]
-    exe = shutil.which("rerun")
+    # The viewer installed beside this interpreter first: `.venv/bin/testbed` works without activating.
+    exe = shutil.which("rerun", path=str(Path(sys.executable).parent)) or shutil.which("rerun")
     if has_screen and exe:
         proc = subprocess.Popen([exe, *cmd[1:]], start_new_session=True, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.PIPE)
@@ -490,17 +511,17 @@ COMMANDS = {
     "demo": (_setup_demo, _run_demo, "the main job: train Q-learning and SARSA on old_town, compare PF with "
                                      "KF and UKF on the cart, record everything"),
     "learn": (_setup_learn, _run_learn, "train tabular agents on a discretised world and evaluate them"),
-    "estimate": (partial(_add_run_options, cls=estimate.EstimateConfig), _run_estimate,
+    "estimate": (_run_options(".estimate", "EstimateConfig"), _run_estimate,
                  "compare the particle filter with filterpy's Kalman filters on the cart"),
-    "localize": (partial(_add_run_options, cls=localize.LocalizeConfig), _run_localize,
+    "localize": (_run_options(".localize", "LocalizeConfig"), _run_localize,
                  "localise the maze robot: MCL against the grid HMM and a UKF"),
-    "control": (partial(_add_run_options, cls=control.ControlConfig), _run_control,
+    "control": (_run_options(".control", "ControlConfig"), _run_control,
                 "the cart tracked in closed loop on each estimator's estimate: what estimation costs in control"),
-    "navigate": (partial(_add_run_options, cls=navigate.NavigateConfig), _run_navigate,
+    "navigate": (_run_options(".navigate", "NavigateConfig"), _run_navigate,
                  "the maze robot acts on its belief: QMDP, most likely cell, voting, the dual, PBVI, a learned "
                  "agent, against the oracle"),
     "pomdp": (_setup_pomdp, _run_pomdp, "solve a .POMDP file (QMDP or PBVI) and simulate its policy"),
-    "identify": (partial(_add_run_options, cls=identify.IdentifyConfig), _run_identify,
+    "identify": (_run_options(".identify", "IdentifyConfig"), _run_identify,
                  "MCMC posterior of the cart's damping and sensor noise, and a KF tuned from it"),
     "sweep": (_setup_sweep, _run_sweep, "run an experiment over a grid of settings and seeds, on a process pool "
                                         "or Ray; one row per cell, resumable"),

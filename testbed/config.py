@@ -138,17 +138,22 @@ def _file_values(cls, data: dict, source) -> dict[str, Any]:
     return values
 
 
-def _build(cls, values: dict):
+def _build(cls, values: dict, source: str | None = None):
     cfg = cls(**values)
     check = getattr(cfg, "check", None)
     if check is not None:
-        check()
+        try:
+            check()
+        except ConfigError as exc:
+            if source is None:
+                raise
+            raise ConfigError(f"{source}: {exc}") from None
     return cfg
 
 
 def from_dict(cls, data: dict, source: str = "config"):
     """A config from a dict (a TOML file, a recording's metadata); unknown keys are errors."""
-    return _build(cls, _file_values(cls, data, source))
+    return _build(cls, _file_values(cls, data, source), source)
 
 
 def load_toml(path: Path) -> dict:

@@ -20,12 +20,9 @@ from learning import (AGENTS, LAMBDA_AGENTS, Constant, EpsilonGreedy, Exponentia
 from learning.linear import LINEAR_AGENTS, LINEAR_OF
 from learning.linear import TRACES as LINEAR_TRACES
 from learning.traces import TRACES
-from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table, read_learning
 from sim.discretize import DISCRETIZERS, MazeCells, make_discretizer
 from sim.tiles import tiles_for
-from sim.recording import Recorder, RecordRun, claim_path
 
-from .blueprints import blueprint
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted
 
@@ -182,7 +179,7 @@ def make_policy(cfg: LearnConfig):
     return Softmax(schedule(cfg.tau, cfg.tau_end))
 
 
-def build(cfg: LearnConfig, algorithm: str, recorder: Recorder | None = None) -> tuple[gym.Env, TabularAgent]:
+def build(cfg: LearnConfig, algorithm: str, recorder=None) -> tuple[gym.Env, TabularAgent]:
     """The world (recorded when a recorder is given: innermost, so it sees the raw actions) and a
     fresh agent. ``ConfigError`` for a world a tabular agent cannot use."""
     try:
@@ -195,6 +192,7 @@ def build(cfg: LearnConfig, algorithm: str, recorder: Recorder | None = None) ->
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"env {cfg.env!r} with {cfg.env_kwargs}: {exc}") from None
     if recorder is not None:
+        from sim.recording import RecordRun
         env = RecordRun(env, recorder, env_id=cfg.env, env_kwargs=cfg.env_kwargs)
     if cfg.features != "none":
         try:
@@ -264,6 +262,10 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
     """One algorithm (``cfg.algorithm[0]``): train, evaluate, save the agent beside the recording.
     ``on_episode(episode, stats, agent)`` is called after each training episode, after it is recorded."""
     algo = cfg.algorithm[0]
+    from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table
+    from sim.recording import Recorder, claim_path
+
+    from .blueprints import blueprint
     rrd = claim_path(out, stem, ".rrd", also=(".npz",))
     npz = rrd.with_suffix(".npz")
     meta = {"kind": "learn", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
@@ -304,6 +306,7 @@ def prefix_config(cfg: LearnConfig, rec) -> LearnConfig:
     """For a recording that holds only the start of its run (interrupted, cut, killed): the same
     run, trained only as far as the recording goes (the episode in progress included), so that
     ``--verify`` does not re-train what is not there to compare."""
+    from learning.record import read_learning
     log = read_learning(rec)
     if log is None or len(log.eval_returns):
         return cfg

@@ -25,3 +25,20 @@ def test_dependencies_point_one_way(package):
     for path in (ROOT / package).rglob("*.py"):
         bad = imported_packages(path) - ALLOWED[package]
         assert not bad, f"{path.relative_to(ROOT)} imports {sorted(bad)}"
+
+
+def test_every_model_file_is_installed_with_the_package():
+    """A non-editable install copies only what [tool.setuptools.package-data] names: a world or a
+    maze left out works from the source tree and fails for every user of a wheel."""
+    import fnmatch
+    import tomllib
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    dirs = {pkg: ROOT / d for pkg, d in cfg["package-dir"].items()}
+    data = cfg["package-data"]
+    for path in (ROOT / "models").rglob("*"):
+        if path.is_dir() or path.suffix in (".py", ".pyc") or "__pycache__" in path.parts:
+            continue
+        owner = max((p for p, d in dirs.items() if d in path.parents), key=lambda p: len(p))
+        rel = path.relative_to(dirs[owner]).as_posix()
+        assert any(fnmatch.fnmatch(rel, pat) for pat in data.get(owner, [])), \
+            f"{path.relative_to(ROOT)} is not in package-data of {owner}"

@@ -1,3 +1,9 @@
+"""MCMC on posteriors with known answers (conjugate normal, beta-binomial, a correlated Gibbs target), the
+cart's system identification, and Monte Carlo policy evaluation against dynamic programming; and by hand,
+from given draws: Metropolis-Hastings steps, the acceptance boundary, a non-symmetric proposal, the
+Robbins-Monro adaptation, chunks; a Gibbs scan; autocorrelation, ESS (Geyer) and split-R̂ of short chains
+worked out, and the ESS of an AR(1) chain against (1 − φ)/(1 + φ)."""
+
 import dataclasses
 import math
 
@@ -7,7 +13,8 @@ import pytest
 from scipy import stats
 
 from estimation.cart import SCENARIOS, CartProblem
-from estimation.mcmc import autocorrelation, effective_sample_size, gibbs, metropolis_hastings, split_rhat
+from estimation.mcmc import (MCMCResult, autocorrelation, effective_sample_size, gibbs, metropolis_hastings, split_rhat,
+                            target_acceptance)
 from estimation.sysid import identify, tuned_vs_mistuned
 from learning.mc_eval import mc_evaluate, soft_shortest_path_policy
 from learning.planning import model_arrays, policy_evaluation
@@ -145,3 +152,270 @@ def test_tabular_model_matches_the_physics():
             _, r, term, _, info = env.step(a)
             (p, s2, r_model, done), = P[lay.cell_index(cell)][a]
             assert (lay.cell_index(info["cell"]), r, term) == (s2, r_model, done)
+
+
+# -- by hand: given draws, small chains ------------------------------------------------------------
+class Draws(np.random.Generator):
+    """A Generator whose ``standard_normal`` and ``random`` return given numbers, in order."""
+
+    def __init__(self, normals=(), uniforms=()):
+        super().__init__(np.random.PCG64(0))
+        self.normals, self.uniforms = list(normals), list(uniforms)
+
+    def standard_normal(self, size=None):
+        return np.array(self.normals.pop(0), dtype=float).reshape(size if size is not None else ())
+
+    def random(self, size=None):
+        return self.uniforms.pop(0)
+
+
+def std_normal(x):
+    return -0.5 * float(x @ x)
+
+
+def test_mh_steps_by_hand():
+    # x0 = 0; proposals 0 + 2·0.5 = 1 (log α = −0.5: accepted with u = 0.5, log u = −0.69),
+    # 1 + 2·1 = 3 (log α = −4: rejected with u = 0.5), 1 + 2·(−1) = −1 (log α = 0: accepted, any u < 1)
+    res = metropolis_hastings(std_normal, [0.0], 3, proposal_scale=2.0, seed=Draws([[0.5], [1.0], [-1.0]], [0.5, 0.5, 0.99]))
+    assert res.samples[:, 0].tolist() == [1.0, 1.0, -1.0]
+    assert res.acceptance_rate == pytest.approx(2 / 3) and res.scale == 2.0
+    assert res.log_density.tolist() == [-0.5, -0.5, -0.5]
+    # with burn-in 1 the first draw is not kept, and the rate counts only the kept ones
+    res = metropolis_hastings(std_normal, [0.0], 2, burn_in=1, proposal_scale=2.0,
+                              seed=Draws([[0.5], [1.0], [-1.0]], [0.5, 0.5, 0.99]))
+    assert res.samples[:, 0].tolist() == [1.0, -1.0] and res.acceptance_rate == 0.5
+
+
+def test_mh_a_uniform_of_zero_accepts_instead_of_crashing():
+    # a Generator's random() can return 0.0: log 0 is −inf, below any log α, not a math domain error
+    res = metropolis_hastings(std_normal, [0.0], 2, proposal_scale=1.0, seed=Draws([[1.0], [1.0]], [0.0, 0.0]))
+    assert res.samples[:, 0].tolist() == [1.0, 2.0] and res.acceptance_rate == 1.0
+    res = metropolis_hastings(lambda x: -np.inf if x[0] > 0 else 0.0, [0.0], 1, seed=Draws([[1.0]], [0.0]))
+    assert res.samples[0, 0] == 0.0  # but never a point of density 0
+
+
+def test_mh_a_proposal_at_the_acceptance_boundary_is_rejected():
+    # log α = −0.5 exactly and log u = −0.5: accepted only if log u < log α
+    res = metropolis_hastings(std_normal, [0.0], 1, proposal_scale=1.0, seed=Draws([[1.0]], [math.exp(-0.5)]))
+    assert res.samples[0, 0] == 0.0 and res.acceptance_rate == 0.0
+
+
+def test_mh_minus_inf_rejects_even_with_a_proposal_correction():
+    def logp(x):
+        return -np.inf if x[0] > 0 else 0.0
+    res = metropolis_hastings(logp, [0.0], 2, proposal=(lambda x, rng: x + 1.0, lambda to, frm: 5.0 * to[0]), seed=0)
+    assert res.samples[:, 0].tolist() == [0.0, 0.0] and res.acceptance_rate == 0.0
+
+
+def test_mh_non_symmetric_proposal_by_hand():
+    # q(to | from) with log q = −to: moving 0 -> 1 has log q(0|1) − log q(1|0) = 0 − (−1) = +1,
+    # so log α = log p(1) − log p(0) + 1 = −0.5 + 1 = 0.5: accepted whatever u
+    calls = []
+
+    def draw(x, rng):
+        calls.append(x.copy())
+        return [x[0] + 1.0]
+
+    res = metropolis_hastings(std_normal, [0.0], 2, proposal=(draw, lambda to, frm: -to[0]),
+                              seed=Draws([], [0.999, 0.9]))
+    # 1 -> 2: log α = (−2 + 0.5) + (−1 + 2) = −0.5; log 0.9 = −0.105 > −0.5: rejected
+    assert res.samples[:, 0].tolist() == [1.0, 1.0] and [c.tolist() for c in calls] == [[0.0], [1.0]]
+    assert res.scale == 1.0  # a given proposal is not adapted
+
+
+def test_mh_adaptation_by_hand():
+    # one burn-in step from 0 with σ = 1: the proposal 1 has α = exp(−0.5), and log s moves by
+    # (α − 0.44) / 1^0.6; the next step's proposal is scaled by exp(log s)
+    alpha = math.exp(-0.5)
+    log_s = alpha - 0.44
+    res = metropolis_hastings(std_normal, [0.0], 1, burn_in=2, adapt=True, proposal_scale=1.0,
+                              seed=Draws([[1.0], [1.0], [0.0]], [0.99, 0.99, 0.5]))
+    # step 1 (i = 1): proposal 0 + e^{log s}; rejected with u = 0.99; α = exp(−e^{2 log s}/2)
+    y = math.exp(log_s)
+    log_s += (math.exp(-0.5 * y * y) - 0.44) / 2 ** 0.6
+    assert res.scale == pytest.approx(math.exp(log_s))
+    assert res.samples[0, 0] == 0.0  # the third step proposes 0 + 0 and accepts it
+    # adaptation in two dimensions aims at 0.234 + 0.206/2, and the scale is the mean of the two
+    res2 = metropolis_hastings(std_normal, [0.0, 0.0], 1, burn_in=1, adapt=True, proposal_scale=[1.0, 3.0],
+                               seed=Draws([[0.0, 0.0], [0.0, 0.0]], [0.5, 0.5]))
+    assert res2.scale == pytest.approx(math.exp(1.0 - 0.337) * 2.0)
+    # without adapt the scale stays as given
+    res3 = metropolis_hastings(std_normal, [0.0], 1, burn_in=1, proposal_scale=1.5, seed=Draws([[0.0], [0.0]], [0.5, 0.5]))
+    assert res3.scale == 1.5
+
+
+def test_mh_hands_out_the_kept_samples_in_chunks():
+    got = []
+    res = metropolis_hastings(std_normal, [0.0], 7, burn_in=2, proposal_scale=0.5, seed=3,
+                              on_chunk=lambda start, block: got.append((start, block)), chunk=3)
+    assert [(s, len(b)) for s, b in got] == [(0, 3), (3, 3), (6, 1)]  # the last block is shorter
+    np.testing.assert_array_equal(np.concatenate([b for _, b in got]), res.samples)
+    got.clear()
+    metropolis_hastings(std_normal, [0.0], 4, proposal_scale=0.5, seed=3, on_chunk=lambda s, b: got.append(s), chunk=1)
+    assert got == [0, 1, 2, 3]
+    with pytest.raises(ValueError, match="^chunk must be >= 1, got 0$"):
+        metropolis_hastings(std_normal, [0.0], 4, chunk=0)
+
+
+def test_mh_argument_checks():
+    with pytest.raises(ValueError, match=r"^n_samples must be >= 1 and burn_in >= 0, got 0 and 0$"):
+        metropolis_hastings(std_normal, [0.0], 0)
+    with pytest.raises(ValueError, match=r"^n_samples must be >= 1 and burn_in >= 0, got 5 and -1$"):
+        metropolis_hastings(std_normal, [0.0], 5, burn_in=-1)
+    with pytest.raises(ValueError, match=r"^x0 must hold at least one component, got shape \(0,\)$"):
+        metropolis_hastings(std_normal, [], 5)
+    with pytest.raises(ValueError, match=r"^proposal_scale must be > 0, got \[1.0, inf\]$"):
+        metropolis_hastings(std_normal, [0.0, 0.0], 5, proposal_scale=[1.0, math.inf])
+    with pytest.raises(ValueError, match=r"^proposal_scale must be > 0, got \[1.0, -1.0\]$"):
+        metropolis_hastings(std_normal, [0.0, 0.0], 5, proposal_scale=[1.0, -1.0])
+    with pytest.raises(ValueError, match=r"^log_density\(x0\) must be finite, got nan$"):
+        metropolis_hastings(lambda x: math.nan, [0.0], 5)
+    with pytest.raises(ValueError, match=r"^adapt=True tunes the scale during burn-in: give burn_in >= 1$"):
+        metropolis_hastings(std_normal, [0.0], 5, adapt=True, burn_in=0)
+    res = metropolis_hastings(std_normal, [0.0], 1, adapt=True, burn_in=1, seed=0)  # one burn-in step is enough
+    assert res.samples.shape == (1, 1)
+    x0 = np.array([0.5])
+    metropolis_hastings(std_normal, x0, 20, proposal_scale=1.0, seed=0)
+    assert x0.tolist() == [0.5]  # the caller's start is not moved
+
+
+def test_mh_bad_log_density_names_the_iteration_and_the_point():
+    def logp(x):
+        return math.inf if x[0] == 1.0 else 0.0
+    with pytest.raises(ValueError, match=r"^log_density returned inf at iteration 1 \(point \[1.0\]\): "
+                                         r"it must be finite or -inf$"):
+        metropolis_hastings(logp, [0.0], 3, seed=Draws([[-1.0], [2.0]], [0.99]))
+
+
+def test_mh_progress_bar(capsys):
+    metropolis_hastings(std_normal, [0.0], 50, burn_in=10, seed=0)
+    assert capsys.readouterr().err == ""
+    metropolis_hastings(std_normal, [0.0], 50, burn_in=10, seed=0, progress=True)
+    err = capsys.readouterr().err
+    assert "sample" in err and "/60" in err and not err.endswith("\n")  # of burn-in + kept; cleared at the end
+    with pytest.raises(ValueError):
+        metropolis_hastings(lambda x: math.nan if x[0] != 0 else 0.0, [0.0], 5, seed=0, progress=True)
+    assert not capsys.readouterr().err.endswith("\n")  # and when the chain stops on a bad density
+
+
+def test_gibbs_scan_by_hand():
+    # deterministic "conditionals": each sees the components already updated in this sweep
+    cond = [lambda x, rng: x[1] + 1.0, lambda x, rng: 2.0 * x[0]]
+    res = gibbs(cond, [0.0, 0.0], 2, burn_in=1, seed=0)
+    # sweep 1: (1, 2) — burnt; sweep 2: (3, 6); sweep 3: (7, 14)
+    assert res.samples.tolist() == [[3.0, 6.0], [7.0, 14.0]] and math.isnan(res.acceptance_rate)
+    assert gibbs(cond, [0.0, 0.0], 1).samples.tolist() == [[1.0, 2.0]]
+    gen = np.random.default_rng(1)
+    seen = []
+    gibbs([lambda x, rng: seen.append(rng) or 0.0], [0.0], 1, seed=gen)
+    assert seen == [gen]  # a Generator is used as it is
+    with pytest.raises(ValueError, match=r"^n_samples must be >= 1 and burn_in >= 0, got 0 and 0$"):
+        gibbs(cond, [0.0, 0.0], 0)
+    with pytest.raises(ValueError, match=r"^n_samples must be >= 1 and burn_in >= 0, got 1 and -1$"):
+        gibbs(cond, [0.0, 0.0], 1, burn_in=-1)
+    with pytest.raises(ValueError, match=r"^need one conditional per component: 2 components, 1 given$"):
+        gibbs(cond[:1], [0.0, 0.0], 1)
+    with pytest.raises(ValueError, match=r"^x0 must hold at least one component, got shape \(0,\)$"):
+        gibbs([], [], 1)
+
+
+def test_result_mean_and_interval_by_hand():
+    res = MCMCResult(np.arange(11.0).reshape(11, 1) * [1.0, -1.0], 0.5)
+    assert res.mean.tolist() == [5.0, -5.0]
+    np.testing.assert_allclose(res.interval(0.8), [[1.0, 9.0], [-9.0, -1.0]])  # the 10% and 90% quantiles
+    np.testing.assert_allclose(res.interval(), [[0.25, 9.75], [-9.75, -0.25]])
+    for bad in (np.zeros(3), np.zeros((0, 2))):
+        with pytest.raises(ValueError, match=r"^samples must be an \(n_samples, d\) array with n_samples >= 1"):
+            MCMCResult(bad, 0.5)
+
+
+def test_target_acceptance():
+    assert target_acceptance(1) == 0.44
+    assert target_acceptance(2) == pytest.approx(0.234 + 0.103)
+    assert target_acceptance(1000) == pytest.approx(0.234, abs=1e-3)
+    with pytest.raises(ValueError, match=r"^d \(the dimension\) must be >= 1, got 0$"):
+        target_acceptance(0)
+
+
+def test_autocorrelation_and_ess_by_hand():
+    # x = (1, 1, 1, −1, −1, −1): lag sums 6, 3, 0, −3, −2, −1 (no wrap-around: a chain this short shows it)
+    x = [1.0, 1.0, 1.0, -1.0, -1.0, -1.0]
+    np.testing.assert_allclose(autocorrelation(x), np.array([6, 3, 0, -3, -2, -1]) / 6, atol=1e-15)
+    np.testing.assert_allclose(autocorrelation(np.array(x) + 4.0), autocorrelation(x), atol=1e-15)  # the mean is removed
+    # Geyer: ρ1 + ρ2 = 1/2 is kept, ρ3 + ρ4 < 0 stops the sum: ESS = 6 / (1 + 2 · 1/2)
+    assert effective_sample_size(x) == pytest.approx(3.0)
+    assert autocorrelation([2.0, 2.0, 2.0]).tolist() == [0.0, 0.0, 0.0]  # a constant chain
+    with pytest.raises(ValueError, match=r"^chain must be a non-empty 1-D array, got shape \(2, 2\)$"):
+        autocorrelation(np.zeros((2, 2)))
+
+
+def test_ess_of_an_ar1_chain():
+    # φ = 0.5: ρ_k = 0.5^k, so 1 + 2 Σ ρ_k = (1 + φ)/(1 − φ) = 3 and ESS ≈ n/3
+    rng = np.random.default_rng(12)
+    n, phi = 20000, 0.5
+    x = np.zeros(n)
+    e = rng.standard_normal(n)
+    for t in range(1, n):
+        x[t] = phi * x[t - 1] + e[t]
+    assert effective_sample_size(x) == pytest.approx(n / 3, rel=0.1)
+
+
+def test_split_rhat_by_hand():
+    # one chain 1, 2, 3, 4: halves (1, 2), (3, 4); W = 0.5, B = 2 · var(1.5, 3.5) = 4,
+    # var+ = (1/2)·0.5 + 4/2 = 2.25, R̂ = sqrt(2.25 / 0.5)
+    assert split_rhat([[1.0, 2.0, 3.0, 4.0]]) == pytest.approx(math.sqrt(4.5))
+    assert split_rhat([[1.0, 2.0, 3.0, 4.0, 100.0]]) == pytest.approx(math.sqrt(4.5))  # an odd last draw is dropped
+    # two chains: halves (0, 2), (0, 2), (1, 3), (1, 3): W = 2, B = 2 · var(1, 1, 2, 2) = 2/3,
+    # var+ = 0.5 · 2 + (2/3)/2 = 4/3
+    assert split_rhat([[0.0, 2.0, 0.0, 2.0], [1.0, 3.0, 1.0, 3.0]]) == pytest.approx(math.sqrt(2 / 3))
+    assert math.isnan(split_rhat(np.ones((2, 4))))  # no within-chain variance
+    for shape in ((4,), (0, 4), (2, 3)):
+        with pytest.raises(ValueError, match=r"^chains must be \(m, n\) with m >= 1 and n >= 4, got shape"):
+            split_rhat(np.zeros(shape))
+
+
+def test_mh_default_chunk_seed_and_dtype():
+    got, seen = [], []
+
+    def logp(x):
+        seen.append(x.dtype)
+        return std_normal(x)
+
+    a = metropolis_hastings(logp, [1], 250, seed=3, on_chunk=lambda start, block: got.append((start, len(block))))
+    assert got == [(0, 100), (100, 100), (200, 50)]  # blocks of 100 by default
+    assert set(seen) == {np.dtype(np.float64)}  # an integer start is a point of R^d: the density sees floats
+    b = metropolis_hastings(std_normal, [1], 250, seed=3)
+    c = metropolis_hastings(std_normal, [1], 250, seed=4)
+    assert np.array_equal(a.samples, b.samples) and not np.array_equal(a.samples, c.samples)  # the seed is used
+
+
+def test_gibbs_takes_the_start_as_floats_and_uses_its_seed():
+    # an integer start must not truncate the draws stored into it
+    res = gibbs([lambda x, rng: 0.5, lambda x, rng: x[0] + 0.25], [0, 0], 1)
+    assert res.samples.tolist() == [[0.5, 0.75]]
+    cond = [lambda x, rng: rng.standard_normal()]
+    a, b, c = (gibbs(cond, [0.0], 5, seed=s).samples for s in (7, 7, 8))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_autocorrelation_of_negatively_correlated_and_small_chains():
+    # an alternating chain: lag sums 4, −3, 2, −1 (a negative lag 1 and a variance below 1 must still normalise)
+    np.testing.assert_allclose(autocorrelation([0.1, -0.1, 0.1, -0.1]), [1.0, -0.75, 0.5, -0.25], atol=1e-15)
+    assert autocorrelation([3.0]).tolist() == [0.0] and effective_sample_size([3.0]) == 1.0  # one draw is a chain
+
+
+def test_ess_geyer_keeps_a_zero_pair_and_sums_to_the_end():
+    # (−1, −1, 0, 0, −1, −1, 2, 2): ρ = 1/3, −1/3, −1/12, 1/6, −1/12, −1/3, …; the first pair is 0 (kept: the
+    # sequence is non-negative), the second 1/12, the third negative: ESS = 8 / (1 + 2/12) = 48/7
+    x = [-1.0, -1.0, 0.0, 0.0, -1.0, -1.0, 2.0, 2.0]
+    rho = autocorrelation(x)
+    assert rho[1] + rho[2] == 0.0
+    assert effective_sample_size(x) == pytest.approx(48 / 7)
+    # (3, 0, 0, 0, 0, −3): only the ends are correlated (ρ5 = −1/2), every pair is 0: the sum runs to the last
+    # lag without reading past it
+    assert effective_sample_size([3.0, 0.0, 0.0, 0.0, 0.0, -3.0]) == pytest.approx(6.0)
+
+
+def test_split_rhat_of_stuck_chains_is_nan_not_inf():
+    # constant chains at different values: B > 0 but W = 0, and R̂ = sqrt(var+/W) is undefined
+    assert math.isnan(split_rhat([[1.0] * 4, [2.0] * 4]))

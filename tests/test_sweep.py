@@ -90,7 +90,7 @@ def test_random_draws_are_seeded_and_in_range(tmp_path):
     (SPEC.replace("alpha = [0.1, 0.5]", "alhpa = [0.1]"), "unknown parameter 'alhpa' for LearnConfig"),
     (SPEC.replace("alpha = [0.1, 0.5]", "alpha = []"), "[grid] alpha = []: must name at least one value"),
     (SPEC.replace("alpha = [0.1, 0.5]", "alpha = 0.1"), "[grid] alpha = 0.1: must be a list of values"),
-    (SPEC.replace("alpha = [0.1, 0.5]", "alpha = [0.1, 1.5]"), "alpha = 1.5: must be in"),
+    (SPEC.replace("alpha = [0.1, 0.5]", "alpha = [0.1, 1.5]"), "alpha = 1.5: tabular agents need alpha in (0, 1]"),
     (SPEC.replace("alpha = [0.1, 0.5]", "seed = [1, 2]"), "'seed' is set by the sweep"),
     (SPEC.replace("seeds = 3", "seeds = 0"), "seeds = 0: must be a count >= 1"),
     (SPEC.replace('experiment = "learn"', 'experiment = "learnn"'), "experiment = 'learnn': must be one of"),

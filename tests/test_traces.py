@@ -1,4 +1,6 @@
-"""Eligibility traces: λ = 0 is one-step, Sutton & Barto's 19-state random walk, the online λ-return."""
+"""Eligibility traces: λ = 0 is one-step, Sutton & Barto's 19-state random walk, the online λ-return;
+and by hand: an episode of each control rule (γλ < 1, a mask, a revisited pair), the sparse store
+and its sweep every PRUNE_EVERY steps, TD(λ) prediction, and the settings refused at their ends."""
 
 import math
 
@@ -8,6 +10,7 @@ import pytest
 
 from learning import (SARSA, EpsilonGreedy, Linear, QLearning, SARSALambda, TDLambda, TrueOnlineSARSALambda,
                       TrueOnlineTDLambda, WatkinsQLambda, load_agent, train)
+from learning.traces import PRUNE_EVERY
 
 
 def _policy():
@@ -262,3 +265,173 @@ def test_dutch_traces_on_repeated_visits():
     for expected in (1.0, 1.5, 1.75):
         agent._visit(0, 0)
         assert agent._e.val[0] == pytest.approx(expected)
+
+
+# -- by hand: one episode of updates, the sparse store, the settings refused -----------------------
+def test_sarsa_lambda_episode_by_hand():
+    # α = 0.5, γ = 0.9, λ = 0.5 (γλ = 0.45), replacing traces, Q(1, 1) = 2 to start
+    agent = SARSALambda(4, 2, alpha=0.5, gamma=0.9, lam=0.5, trace="replacing", seed=0)
+    agent.q[1, 1] = 2.0
+    agent.begin_episode()
+    agent.update(0, 0, 1.0, 1, 1, False, False)  # δ = 1 + 0.9·2 − 0 = 2.8: Q(0,0) = 1.4, e(0,0) -> 0.45
+    assert agent.q[0, 0] == pytest.approx(1.4)
+    agent.update(1, 1, 0.0, 2, 0, False, False)  # δ = 0 − 2 = −2: Q(0,0) −= 0.45, Q(1,1) −= 1
+    assert (agent.q[0, 0], agent.q[1, 1]) == pytest.approx((0.95, 1.0))
+    agent.update(2, 0, 3.0, 3, None, True, False)  # δ = 3: traces 0.2025, 0.45, 1
+    np.testing.assert_allclose(agent.q[:3], [[0.95 + 1.5 * 0.2025, 0.0], [0.0, 1.0 + 1.5 * 0.45], [1.5, 0.0]])
+    assert agent._e.n == 0
+
+
+def test_watkins_q_lambda_by_hand_with_a_mask():
+    # the max, and whether a' is greedy, are judged over the allowed actions only
+    agent = WatkinsQLambda(3, 3, alpha=0.5, gamma=0.5, lam=1.0, seed=0)
+    agent.q[1] = [4.0, 9.0, 2.0]
+    agent.begin_episode()
+    agent.update(0, 0, 1.0, 1, 0, False, False, mask=[1, 0, 1])  # target 1 + 0.5·4; a' = 0 is greedy there
+    assert agent.q[0, 0] == pytest.approx(1.5) and agent._e.n == 1
+    assert agent._e.val[0] == pytest.approx(0.5)  # decayed by γλ
+    agent.update(1, 0, 0.0, 2, 1, False, False)  # Q(2, ·) all 0: a' = 1 ties for the max, the traces live
+    assert agent._e.n == 2
+    agent.update(2, 1, 2.0, 0, None, True, False)  # a terminal step: traces end
+    assert agent._e.n == 0
+
+
+def test_true_online_sarsa_by_hand():
+    # α = 0.5, γ = 1, λ = 0.5: the dutch trace and the Q_old correction, step by step
+    agent = TrueOnlineSARSALambda(3, 2, alpha=0.5, gamma=1.0, lam=0.5, seed=0)
+    agent.q[1, 0] = 2.0
+    agent.begin_episode()
+    agent.update(0, 1, 1.0, 1, 0, False, False)
+    # δ = 1 + 2 − 0 = 3; e(0,1) = 1; Q(0,1) += 0.5·(3 + 0 − 0)·1 − 0.5·(0 − 0) = 1.5; Q_old = 2
+    assert agent.q[0, 1] == pytest.approx(1.5) and agent._q_old == 2.0
+    agent.update(1, 0, 0.0, 2, 1, False, False)
+    # δ = 0 + 0 − 2 = −2; e(0,1) = 0.5, e(1,0) = 1 − 0.5·0.5·0 = 1
+    # Q += 0.5·(−2 + 2 − 2)·e: Q(0,1) = 1.5 − 0.5, Q(1,0) = 2 − 1 − 0.5·(2 − 2) = 1
+    assert (agent.q[0, 1], agent.q[1, 0]) == pytest.approx((1.0, 1.0)) and agent._q_old == 0.0
+    agent.update(1, 0, 4.0, 2, None, True, False)  # the pair again: e(1,0) = 0.5·1 + 1 − 0.5·0.5·1 = 1.25
+    # δ = 4 − 1 = 3; Q(1,0) += 0.5·(3 + 1 − 0)·1.25 − 0.5·(1 − 0) = 2; e(0,1) = 0.25: Q(0,1) += 0.5
+    assert (agent.q[0, 1], agent.q[1, 0]) == pytest.approx((1.5, 3.0))
+    assert agent._e.n == 0 and agent._q_old == 0.0
+    agent.q[1, 0] = 7.0
+    agent._q_old = 5.0
+    agent.begin_episode()  # Q_old starts each episode at 0
+    assert agent._q_old == 0.0
+
+
+def test_sparse_traces_by_hand():
+    from learning.traces import _SparseTraces
+    e = _SparseTraces(6)
+    assert [e.slot(4), e.slot(2), e.slot(4), e.slot(5)] == [0, 1, 0, 2]
+    e.val[:3] = [0.5, 1e-3, 1e-2]
+    e.prune(1e-2)  # 1e-3 goes; 1e-2 is at the threshold and stays
+    assert e.n == 2 and e.idx[:2].tolist() == [4, 5] and e.val[:2].tolist() == [0.5, 1e-2]
+    assert e.pos.tolist() == [-1, -1, -1, -1, 0, 1]
+    e.prune(1e-3)  # nothing below: nothing moves
+    assert e.n == 2 and e.idx[:2].tolist() == [4, 5]
+    assert e.slot(2) == 2 and e.val[2] == 0.0  # a dropped pair comes back with an empty trace
+    e.clear()
+    assert e.n == 0 and e.pos.tolist() == [-1] * 6
+    e.prune(0.5)  # an empty store prunes to nothing
+    assert e.n == 0
+
+
+def test_traces_are_pruned_every_16_steps():
+    # γλ = 0.5 and threshold 0.1: after step k, the pair visited j steps before has 0.5^(j+1)
+    agent = SARSALambda(40, 1, alpha=0.1, gamma=1.0, lam=0.5, trace="replacing", threshold=0.1, seed=0)
+    agent.begin_episode()
+    for k in range(PRUNE_EVERY - 1):
+        agent.update(k, 0, 0.0, k + 1, 0, False, False)
+    assert agent._e.n == PRUNE_EVERY - 1  # not yet: the small traces go on decaying
+    agent.update(PRUNE_EVERY - 1, 0, 0.0, PRUNE_EVERY, 0, False, False)
+    assert agent._e.n == 3  # 0.5, 0.25, 0.125 stay; 0.0625 and below go
+    for k in range(PRUNE_EVERY, 2 * PRUNE_EVERY - 1):
+        agent.update(k, 0, 0.0, k + 1, 0, False, False)
+    assert agent._e.n == 3 + PRUNE_EVERY - 1  # the counter started again at the sweep
+    true_online = TrueOnlineSARSALambda(40, 1, alpha=0.1, gamma=1.0, lam=0.5, threshold=0.1, seed=0)
+    true_online.begin_episode()
+    for k in range(PRUNE_EVERY - 1):
+        true_online.update(k, 0, 0.0, k + 1, 0, False, False)
+    assert true_online._e.n == PRUNE_EVERY - 1
+    true_online.update(PRUNE_EVERY - 1, 0, 0.0, PRUNE_EVERY, 0, False, False)
+    assert true_online._e.n == 4  # its newest trace is 1 after the step, not 0.5: 1, 0.5, 0.25, 0.125 stay
+
+
+def test_lambda_settings_at_their_ends():
+    for lam in (0.0, 1.0):
+        assert SARSALambda(2, 2, lam=lam).lam == lam
+    assert SARSALambda(2, 2, threshold=0.0).threshold == 0.0
+    agent = WatkinsQLambda(2, 2, alpha=0.2, gamma=0.9, lam=0.7, trace="dutch", threshold=1e-9, seed=3)
+    hp = agent.hyperparameters()
+    assert "omega" not in hp and (hp["lam"], hp["trace"], hp["threshold"]) == (0.7, "dutch", 1e-9)
+    assert SARSALambda(2, 2).trace == "replacing" and TrueOnlineSARSALambda(2, 2).trace == "dutch"
+    assert SARSALambda(2, 2).lam == 0.9 and SARSALambda(2, 2).threshold == 1e-12
+    assert SARSALambda(2, 2, q_init=2.0).q.tolist() == [[2.0, 2.0]] * 2
+
+
+def test_true_online_sarsa_needs_no_begin_episode_call():
+    # a fresh agent starts as a begun one, bit for bit: Q_old = 0 (on the first pair the correction
+    # cancels in exact arithmetic, α(δ + Q − Q_old) − α(Q − Q_old) = αδ, but not in floating point)
+    fresh = TrueOnlineSARSALambda(3, 2, alpha=0.3, gamma=0.9, lam=0.5, seed=0)
+    begun = TrueOnlineSARSALambda(3, 2, alpha=0.3, gamma=0.9, lam=0.5, seed=0)
+    begun.begin_episode()
+    for agent in (fresh, begun):
+        agent.q[0, 1], agent.q[1, 0] = 0.1, 0.2
+        agent.update(0, 1, 0.1, 1, 0, False, False)
+    assert fresh.q.tobytes() == begun.q.tobytes()
+    assert fresh.q[0, 1] == pytest.approx(0.1 + 0.3 * (0.1 + 0.9 * 0.2 - 0.1))
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"lam": -0.1}, r"^lam must be in \[0, 1\], got -0.1$"),
+    ({"lam": "0.5"}, r"^lam must be in \[0, 1\], got '0.5'$"),
+    ({"threshold": 1.0}, r"^threshold must be in \[0, 1\), got 1.0$"),
+    ({"threshold": -1e-3}, r"^threshold must be in \[0, 1\), got -0.001$"),
+    ({"threshold": None}, r"^threshold must be in \[0, 1\), got None$"),
+    ({"trace": "sticky"}, "^trace must be one of accumulating, replacing, dutch for sarsa-lambda, got 'sticky'$"),
+])
+def test_lambda_settings_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        SARSALambda(2, 2, **kwargs)
+
+
+@pytest.mark.parametrize("kwargs,message", [
+    ({"trace": "dutch"}, "^trace must be accumulating or replacing, got 'dutch'$"),
+    ({"n_states": 0}, "^n_states must be >= 1, got 0$"),
+    ({"alpha": 1.5}, r"^alpha, gamma and lam must be in \[0, 1\], got 1.5, 0.9, 0.5$"),
+    ({"gamma": -0.5}, r"^alpha, gamma and lam must be in \[0, 1\], got 0.1, -0.5, 0.5$"),
+    ({"lam": 2.0}, r"^alpha, gamma and lam must be in \[0, 1\], got 0.1, 0.9, 2.0$"),
+    ({"gamma": 1.5}, r"^alpha, gamma and lam must be in \[0, 1\], got 0.1, 1.5, 0.5$"),
+])
+def test_td_lambda_settings_refused(kwargs, message):
+    args = {"n_states": 3, "alpha": 0.1, "gamma": 0.9, "lam": 0.5, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        TDLambda(args.pop("n_states"), **args)
+
+
+def test_td_lambda_settings_at_their_ends():
+    for ends in ({"alpha": 0.0, "gamma": 0.0, "lam": 0.0}, {"alpha": 1.0, "gamma": 1.0, "lam": 1.0}):
+        td = TDLambda(1, **ends)  # one state is enough
+        assert (td.alpha, td.gamma, td.lam, td.v.shape) == (ends["alpha"], ends["gamma"], ends["lam"], (1,))
+
+
+def test_td_lambda_by_hand():
+    for trace, second in (("accumulating", 2.0), ("replacing", 1.0)):
+        td = TDLambda(3, alpha=0.5, gamma=1.0, lam=1.0, trace=trace, v_init=1.0)
+        assert td.v.tolist() == [1.0, 1.0, 1.0]
+        td.begin_episode()
+        td.update(0, 0.0, 0, False)  # a self-loop: δ = 0 + 1 − 1 = 0, e(0) = 1
+        td.update(0, 2.0, 1, True)  # δ = 2 − 1 = 1: e(0) is 2 accumulating, 1 replacing
+        assert td.v[0] == pytest.approx(1.0 + 0.5 * second), trace
+    td = TDLambda(3, alpha=0.5, gamma=0.5, lam=0.5)
+    td.v[:] = [0.0, 4.0, 0.0]
+    td.update(0, 1.0, 1, False)  # δ = 1 + 0.5·4 = 3
+    assert td.v[0] == 1.5 and td.e[0] == 0.25
+    td.begin_episode()
+    assert td.e.tolist() == [0.0, 0.0, 0.0]
+    tot = TrueOnlineTDLambda(3, alpha=0.5, gamma=1.0, lam=0.5, v_init=2.0)
+    assert tot.v.tolist() == [2.0, 2.0, 2.0]
+    tot.update(0, 1.0, 1, False)  # δ = 1 + 2 − 2 = 1: V(0) += 0.5·(1 + 2 − 0)·1 − 0.5·(2 − 0) = 0.5
+    assert tot.v[0] == pytest.approx(2.5) and tot.v_old == 2.0
+    tot.v_old = 9.0
+    tot.begin_episode()
+    assert tot.v_old == 0.0 and tot.e.tolist() == [0.0, 0.0, 0.0]

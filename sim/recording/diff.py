@@ -65,7 +65,7 @@ def first_difference(entity: str, timeline: str, index: np.ndarray, recorded: np
     if recorded.dtype != other.dtype:
         other = other.astype(recorded.dtype)
     ne = _bits(np.ascontiguousarray(recorded)) != _bits(np.ascontiguousarray(other))
-    rows = ne.reshape(len(ne), -1).any(axis=1) if ne.ndim > 1 else ne
+    rows = ne.reshape(len(ne), -1).any(axis=1)  # one flag per row (a 1-D ne is its own)
     if not rows.any():
         return None
     i = int(np.argmax(rows))
@@ -98,7 +98,7 @@ def numeric_rows(col: pa.ChunkedArray | pa.Array) -> np.ndarray | None:
         return None
     # equal widths only if every row has the same length at the top level
     top = col.value_lengths().to_numpy(zero_copy_only=False) if hasattr(col, "value_lengths") else None
-    if top is not None and len(top) and not np.all(top == top[0]):
+    if top is not None and not np.all(top == top[0]):  # n > 0 rows: top[0] is there
         return None
     return flat.reshape(n, flat.size // n)
 
@@ -112,19 +112,22 @@ def _compare_column(entity: str, component: str, timeline: str | None, index, a,
                                 component)
     la, lb = a.to_pylist(), b.to_pylist()
     for i, (x, y) in enumerate(zip(la, lb)):
-        if x != y and not (_all_nan(x) and _all_nan(y)):
+        if not _same(x, y):
             return Difference(entity, component, timeline, int(index[i]) if index is not None else None, x, y)
     if len(la) != len(lb):
         return Difference(entity, component, timeline, None, f"{len(la)} rows", f"{len(lb)} rows")
     return None
 
 
-def _all_nan(v) -> bool:
-    try:
-        arr = np.asarray(v, dtype=np.float64)
-    except (TypeError, ValueError):
-        return False
-    return bool(arr.size) and bool(np.all(np.isnan(arr)))
+def _same(x, y) -> bool:
+    """Equal values, a NaN equal to a NaN at the same place: not to a null, nor to text that reads "nan"."""
+    if isinstance(x, float) and isinstance(y, float) and x != x and y != y:
+        return True
+    if isinstance(x, list) and isinstance(y, list):
+        return len(x) == len(y) and all(_same(a, b) for a, b in zip(x, y))
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(_same(x[k], y[k]) for k in x)
+    return x == y
 
 
 def _dict_changes(a: dict, b: dict, prefix: str = "") -> list[tuple[str, object, object]]:
