@@ -1,10 +1,19 @@
+import os
+
 import gymnasium as gym
 import pytest
+from hypothesis import settings
 
 import sim  # noqa: F401  (registers the environments)
 from sim.render import gl_available
 
 _GL = None
+
+# The same verdict on every run: the laws draw their examples from a fixed seed. Looking for new
+# counter-examples is a deliberate act: HYPOTHESIS_PROFILE=explore pytest tests/test_tiles.py
+settings.register_profile("ci", derandomize=True)
+settings.register_profile("explore", max_examples=2000)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 
 @pytest.fixture

@@ -40,7 +40,10 @@ def test_law_points_share_tiles_in_proportion_to_their_closeness(x, frac):
     a, b = coder(np.array([x])), coder(np.array([x + d]))
     shared = int((a == b).sum())
     k = d / (width / 8)
-    assert 8 - math.ceil(k - 1e-9) <= shared <= 8 - math.floor(k + 1e-9)
+    # within rounding of a whole number of spacings, the far point may land either side of a boundary
+    assert 8 - math.ceil(k + 1e-9) <= shared <= 8 - math.floor(k - 1e-9)
+    if abs(k - round(k)) > 1e-9:
+        assert 8 - math.ceil(k) <= shared <= 8 - math.floor(k)
     if d == 0:
         assert shared == 8
 
