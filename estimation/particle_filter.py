@@ -24,8 +24,16 @@ p(z | x') / exp(lookahead), keeping the evidence estimate unbiased.
 
 After ``update``: ``x`` (weighted mean), ``P`` (weighted covariance), ``ess``,
 ``log_likelihood`` and ``total_log_likelihood`` (the particle estimate of the
-log marginal likelihood, unbiased on the natural scale). No Python loop runs
-over particles; all randomness comes from the filter's ``Generator``.
+log marginal likelihood, unbiased on the natural scale). ``x`` and ``P`` are computed when
+first read, of the cloud the update weighed (a caller reading ``x`` alone skips P's three
+passes). No Python loop runs over particles; all randomness comes from the filter's ``Generator``.
+
+The genealogy is kept only on request (``track_ancestors=True``, or setting the attribute, as
+the smoothers in :mod:`estimation.smoothing` do when attached): then ``ancestors[i]`` = a_i, the
+index of particle i's parent in the cloud the previous update left, composed over every
+resampling since (the auxiliary filter's first stage, then the ESS rule's). Otherwise
+``ancestors`` is None. Turning tracking on after an update still gives that update's ancestors:
+the filter keeps references to the resampling indices of the current step whether or not it tracks.
 
 Example::
 
@@ -46,7 +54,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .resampling import get_scheme
+from .resampling import get_scheme, systematic
 
 
 class ParticleFilter:
@@ -54,7 +62,8 @@ class ParticleFilter:
 
     def __init__(self, particles: np.ndarray, transition_fn: Callable, loglik_fn: Callable, *,
                  resample: str = "systematic", ess_threshold: float = 0.5, roughening: float = 0.0,
-                 seed: int | np.random.Generator | None = None, lookahead: Callable | None = None):
+                 seed: int | np.random.Generator | None = None, lookahead: Callable | None = None,
+                 track_ancestors: bool = False):
         particles = np.array(particles, dtype=np.float64)
         if particles.ndim == 1:
             particles = particles[:, None]
@@ -71,9 +80,6 @@ class ParticleFilter:
         self.resample_fn = get_scheme(resample)
         self.resample_name = resample
         self.transition_fn, self.loglik_fn, self.lookahead = transition_fn, loglik_fn, lookahead
-        #: after each update, the parent of each particle in the cloud as the previous update left it
-        #: (what a backward smoother needs to start its kernel from the genealogy)
-        self.ancestors = np.arange(particles.shape[0])
         self._prev, self._u = None, None  # the cloud before the last predict, for the auxiliary filter
         self.ess_threshold, self.roughening = float(ess_threshold), float(roughening)
         self.rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
@@ -83,6 +89,16 @@ class ParticleFilter:
         self._pool = (np.empty_like(particles), np.empty_like(particles))
         self._dT, self._dwT = np.empty((self.dim, self.N)), np.empty((self.dim, self.N))
         self._lw = np.empty(self.N)
+        self._w_spare = np.empty(self.N)  # resampling's uniform weights, while the update's await the estimate
+        # systematic resampling's cdf, counts and indices: ~8 N-sized temporaries a resampling otherwise
+        self._cdf = np.empty(self.N)
+        self._marks = np.empty(self.N + 1, dtype=np.intp)
+        self._idx = np.empty(self.N, dtype=np.intp)
+        # The resampling indices since the last update, in order (references only: the arrays exist
+        # anyway). The ancestors are their composition, made only when read.
+        self._lineage: list[np.ndarray] = []
+        self._iota: np.ndarray | None = None  # the identity ancestry, allocated once tracking is asked for
+        self.track_ancestors = track_ancestors
         self.particles = particles
         self.logw = np.full(self.N, -math.log(self.N))
         self.weights = np.full(self.N, 1.0 / self.N)
@@ -92,7 +108,9 @@ class ParticleFilter:
         self.resampled = False
         self.n_resamples = 0
         self.steps = 0  # updates so far
-        self._estimate()
+        self._defer((self.weights, self.particles))
+        self._mean()
+        self._cov()
 
     # -- filterpy-style API ------------------------------------------------------------------
     def predict(self, u=None) -> None:
@@ -103,21 +121,59 @@ class ParticleFilter:
         if self.lookahead is not None:
             self._prev, self._u = self.particles.copy(), u
         self.particles = self._move(self.particles, u)
-        self._stale = True
+        self._defer(None)
+
+    @property
+    def track_ancestors(self) -> bool:
+        """Whether :attr:`ancestors` is kept (settable; a smoother attached to the filter sets it)."""
+        return self._iota is not None
+
+    @track_ancestors.setter
+    def track_ancestors(self, on: bool) -> None:
+        if on and self._iota is None:
+            self._iota = np.arange(self.N)
+            self._iota.flags.writeable = False
+        elif not on:
+            self._iota = None
+
+    @property
+    def ancestors(self) -> np.ndarray | None:
+        """a_i, the index of particle i's parent in the cloud the previous update left (None unless
+        :attr:`track_ancestors`). Read-only and reused by the next resampling: copy it to keep it."""
+        if self._iota is None:
+            return None
+        if not self._lineage:
+            return self._iota
+        if len(self._lineage) > 1:
+            self._lineage = [self._composed()]
+        view = self._lineage[0].view()
+        view.flags.writeable = False
+        return view
+
+    def _composed(self) -> np.ndarray:
+        # a(i) through successive resamplings A1, A2, ...: A1[A2[...]], a fresh array (rare: the
+        # auxiliary filter's two stages, or resample() called by hand after an update)
+        first, *rest = self._lineage
+        if not rest:
+            return first.copy()
+        for b in rest:
+            first = first[b]
+        return first
 
     @property
     def x(self) -> np.ndarray:
-        """The weighted mean of the cloud: the filtered estimate after ``update``, the prediction
-        after ``predict``."""
-        if self._stale:
-            self._estimate()
+        """The weighted mean Σ W_i x_i of the cloud: the filtered estimate after ``update`` (of the
+        cloud it weighed, before any resampling), the prediction after ``predict``. Computed when
+        first read."""
+        if self._x is None:
+            self._mean()
         return self._x
 
     @property
     def P(self) -> np.ndarray:
-        """The weighted covariance of the cloud (see :attr:`x`)."""
-        if self._stale:
-            self._estimate()
+        """The weighted covariance Σ W_i (x_i − x)(x_i − x)ᵀ of the cloud (see :attr:`x`)."""
+        if self._P is None:
+            self._cov()
         return self._P
 
     def _move(self, particles: np.ndarray, u) -> np.ndarray:
@@ -140,8 +196,8 @@ class ParticleFilter:
         weights unchanged, and ``log_likelihood`` is 0."""
         if z is None:
             self.log_likelihood, self.resampled, self._prev = 0.0, False, None
-            self.ancestors = np.arange(self.N)
-            self._estimate()
+            self._lineage.clear()
+            self._defer((self.weights, self.particles))
             return
         z = np.asarray(z, dtype=np.float64)
         if not np.all(np.isfinite(z)):
@@ -149,7 +205,7 @@ class ParticleFilter:
         if self.lookahead is not None and self._prev is not None:
             return self._auxiliary_update(z)
         self.steps += 1
-        self.ancestors = np.arange(self.N)
+        self._lineage.clear()
         self._weight(self._loglik(z))
 
     def _weight(self, ll: np.ndarray) -> None:
@@ -176,7 +232,7 @@ class ParticleFilter:
         lw -= log_z
         self._lw, self.logw = self.logw, lw
         self.ess = float(1.0 / np.dot(w, w))
-        self._estimate()
+        self._defer((w, self.particles))
         self.resampled = self.ess < self.ess_threshold * self.N
         if self.resampled:
             self.resample()
@@ -193,12 +249,13 @@ class ParticleFilter:
         self.steps += 1
         first = self.logw + g
         top1 = first.max()
+        self._lineage.clear()
         if top1 == -math.inf:  # no particle can explain z, even roughly: weigh predict()'s cloud instead
-            self.ancestors = np.arange(self.N)
             return self._weight(self._loglik(z))
         lam = np.exp(first - top1)
         s1 = lam.sum()
-        self.ancestors = ancestors = self.resample_fn(lam / s1, self.rng)
+        ancestors = self.resample_fn(lam / s1, self.rng)
+        self._lineage.append(ancestors)
         self.particles = self._move(prev[ancestors], u)
         # the survivors carry equal weight; the second stage is a plain update by p(z | x') / g, whose
         # evidence (1/N) Σ p/g times the first stage's Σ W g is the step's p̂(z)
@@ -211,24 +268,65 @@ class ParticleFilter:
 
     def resample(self) -> None:
         """Resample now with the chosen scheme; weights become uniform; optional roughening."""
-        idx = self.resample_fn(self.weights, self.rng)
-        self.ancestors = self.ancestors[idx]
+        if self.resample_fn is systematic:
+            if any(a is self._idx for a in self._lineage):  # the buffer is about to be reused
+                self._lineage = [self._composed()]
+            idx = self._systematic(self.weights)
+        else:
+            idx = self.resample_fn(self.weights, self.rng)
+        self._lineage.append(idx)
+        if len(self._lineage) > 2:  # resample() called again and again by hand: keep the list bounded
+            self._lineage = [self._composed()]
         out = self._pool[0] if self._pool[0] is not self.particles else self._pool[1]
-        self.particles = np.take(self.particles, idx, axis=0, out=out)
+        if self._src is not None and (self._x is None or self._P is None):
+            # estimates not read yet are of the weighed cloud: keep it from being overwritten
+            if self._src[1] is out:  # the weighed cloud is a pool buffer (no predict, or one returning its input)
+                self._cov()
+            if self._src[0] is self.weights:
+                self.weights, self._w_spare = self._w_spare, self.weights
+        # mode='clip': the indices are in range, and the default 'raise' buffers out= (a copy more)
+        self.particles = np.take(self.particles, idx, axis=0, out=out, mode="clip")
         self.logw.fill(-math.log(self.N))
         self.weights.fill(1.0 / self.N)
         self.n_resamples += 1
         if self.roughening > 0.0:
             # Gordon et al. (1993): jitter with σ_j = K · range_j · N^(−1/d) against sample impoverishment.
             spread = np.ptp(self.particles, axis=0) * self.roughening * self.N ** (-1.0 / self.dim)
-            self.particles = self.particles + self.rng.standard_normal(self.particles.shape) * spread
+            jitter = self.rng.standard_normal(self.particles.shape)
+            jitter *= spread
+            self.particles += jitter  # the pool buffer just filled: nothing else holds it
+
+    def _systematic(self, W: np.ndarray) -> np.ndarray:
+        """:func:`~estimation.resampling.systematic` into the filter's buffers, the same indices bit
+        for bit: with n_i = ceil(N·c_i − U) the draws below c_i, draw k goes to #{i < N−1 : n_i ≤ k}."""
+        c = np.cumsum(W, out=self._cdf)
+        np.divide(c, c[-1], out=c)
+        np.multiply(c, self.N, out=c)
+        np.subtract(c, self.rng.random(), out=c)
+        np.ceil(c, out=c)
+        # a cumulative sum of marks at each particle's last draw replaces np.repeat, which has no out=
+        n_below, marks = self._idx, self._marks  # the counts pass through the index buffer first
+        np.copyto(n_below, c, casting="unsafe")
+        marks.fill(0)
+        np.add.at(marks, n_below[:-1], 1)
+        return np.cumsum(marks[:-1], out=self._idx)
 
     # -- estimates ---------------------------------------------------------------------------
-    def _estimate(self) -> None:
-        # after an update, before any resampling: the weighted cloud's mean is the better estimate
-        self._stale = False
-        w, p = self.weights, self.particles
-        self._x = x = w @ p
+    def _defer(self, src: tuple[np.ndarray, np.ndarray] | None) -> None:
+        # x and P of (weights, particles) when first read; None: of the cloud as it is then (a
+        # prediction). Most callers read x alone, and P costs three passes over the cloud more.
+        self._src, self._x, self._P = src, None, None
+
+    def _mean(self) -> None:
+        if self._src is None:
+            self._src = (self.weights, self.particles)
+        w, p = self._src
+        self._x = w @ p
+
+    def _cov(self) -> None:
+        if self._x is None:
+            self._mean()
+        (w, p), x = self._src, self._x
         # Centre column by column into a (d, N) buffer: numpy broadcasts over an (N, 2) array's
         # short rows several times slower. The loop runs over dimensions, not particles.
         dT = self._dT

@@ -38,6 +38,15 @@ from collections.abc import Callable
 import numpy as np
 
 
+def _tracked(f):
+    """The particle filter behind a step callback's ``f``, with its genealogy switched on (the filter
+    keeps none unless asked; switched on after an update, it still gives that update's)."""
+    pf = f.pf if hasattr(f, "pf") else f
+    if not getattr(pf, "track_ancestors", True):  # a plain cloud with its own ancestors passes as is
+        pf.track_ancestors = True
+    return pf
+
+
 class History:
     """A ``run_filter`` step callback that keeps each step's cloud, log-weights and ancestors."""
 
@@ -47,7 +56,7 @@ class History:
         self.ancestors: list[np.ndarray] = []
 
     def __call__(self, k: int, f) -> None:
-        pf = f.pf if hasattr(f, "pf") else f
+        pf = _tracked(f)
         self.particles.append(pf.particles.copy())
         self.logw.append(pf.logw.copy())
         self.ancestors.append(pf.ancestors.copy())
@@ -153,28 +162,65 @@ class FixedLag:
             raise ValueError(f"lag must be >= 0, got {lag}")
         self.lag = lag
         self._clouds: list[np.ndarray] = []
-        self._anc: list[np.ndarray] = []
+        self._anc: list[np.ndarray | None] = []  # None: that step kept every particle in place
         self.estimates: dict[int, np.ndarray] = {}
         self._w = None
         self.t = -1
+        self._lines: tuple[np.ndarray, np.ndarray] | None = None  # the genealogy being followed back
+        self._gathered: np.ndarray | None = None  # the cloud ``back`` steps ago, in today's order
+        self._spares: list[np.ndarray] = []  # ancestor copies that left the window, to be refilled
+        self._iota: np.ndarray | None = None
+
+    @staticmethod
+    def _keep(src: np.ndarray, spare: np.ndarray | None) -> np.ndarray:
+        # the window slides by one each step: the copy that falls out holds the newest one
+        if spare is not None and spare.shape == src.shape and spare.dtype == src.dtype:
+            np.copyto(spare, src)
+            return spare
+        return src.copy()
 
     def __call__(self, k: int, f) -> None:
-        pf = f.pf if hasattr(f, "pf") else f
+        pf = _tracked(f)
         self.t += 1
-        self._clouds.append(pf.particles.copy())
-        self._anc.append(pf.ancestors.copy())
-        self._w = pf.weights.copy()
-        if len(self._clouds) > self.lag + 1:
-            self._clouds.pop(0)
-            self._anc.pop(0)
+        full = len(self._clouds) > self.lag
+        spare_cloud = self._clouds.pop(0) if full else None
+        spare_anc = self._anc.pop(0) if full else None
+        if spare_anc is not None:
+            self._spares.append(spare_anc)
+        self._clouds.append(self._keep(pf.particles, spare_cloud))
+        a = pf.ancestors
+        n = len(a)
+        if self._iota is None or len(self._iota) != n:
+            self._iota = np.arange(n)
+        # a step that did not resample leaves every line where it was: None, nothing to follow
+        same = np.array_equal(a, self._iota)
+        self._anc.append(None if same else self._keep(a, self._spares.pop() if self._spares else None))
+        self._w = self._keep(pf.weights, self._w)
         if self.t >= self.lag:
             self.estimates[self.t - self.lag] = self._estimate(self.lag)
 
     def _estimate(self, back: int) -> np.ndarray:
-        a = np.arange(len(self._w))
+        """Σ_i W_t^i x_{t−back}^{a(i)}, a(i) particle i's ancestor ``back`` steps up its line."""
+        cloud = self._clouds[-1 - back]
+        n = len(self._w)
+        if self._lines is None or len(self._lines[0]) != n:
+            self._lines = (np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp))
+        a, free = None, 0  # None: the identity so far
         for j in range(back):  # follow each particle's line back ``back`` steps
-            a = self._anc[-1 - j][a]
-        return self._w @ self._clouds[-1 - back][a]
+            parent = self._anc[-1 - j]
+            if parent is None:
+                continue
+            if a is None:
+                a = parent
+            else:
+                a = np.take(parent, a, out=self._lines[free], mode="clip")  # in range: 'raise' would buffer
+                free = 1 - free
+        if a is None:
+            return self._w @ cloud
+        g = self._gathered
+        if g is None or g.shape != (n, cloud.shape[1]):
+            g = self._gathered = np.empty((n, cloud.shape[1]))
+        return self._w @ np.take(cloud, a, axis=0, out=g, mode="clip")
 
     def finish(self) -> np.ndarray:
         """Every state's estimate, ``(T, d)``: the last ``lag`` ones from the final genealogy."""
