@@ -2,6 +2,7 @@
 and linear agents, then tiles against binning on Cart-v0, and the cost per step.
 
     python bench/tiles.py [--runs 100] [--lambda-runs 30] [--only sarsa,lambda,cart,cost] [--workers 2]
+                          [--figure docs/mountain_car.png]
 
 The book's settings: gymnasium's MountainCar-v0 without its 200-step TimeLimit (its dynamics
 are the book's: velocity reset at the left bound, start x ~ U[−0.6, −0.4), the goal at
@@ -49,18 +50,37 @@ def one_run(args) -> np.ndarray:
     return train(env, agent, EPISODES, seed=seed, max_steps=100_000).lengths
 
 
-def averaged(pool, algo: str, alpha: float, lam: float, runs: int) -> tuple[float, float]:
+def averaged(pool, algo: str, alpha: float, lam: float, runs: int) -> tuple[float, float, np.ndarray]:
+    """Steps per episode over the first 50 episodes, its 95% CI over the runs, and the mean curve."""
     lengths = np.array(list(pool.map(one_run, [(algo, alpha, lam, s) for s in range(runs)])))
-    per_run = lengths.mean(axis=1)  # steps per episode over the first 50
-    return float(per_run.mean()), float(1.96 * per_run.std(ddof=1) / math.sqrt(runs))
+    per_run = lengths.mean(axis=1)
+    return float(per_run.mean()), float(1.96 * per_run.std(ddof=1) / math.sqrt(runs)), lengths.mean(axis=0)
 
 
-def sarsa_table(pool, runs: int) -> str:
+def sarsa_table(pool, runs: int, figure: str | None = None) -> str:
     lines = ["| α × 8 | steps per episode, first 50 episodes (95% CI) |", "|---:|---:|"]
+    curves = {}
     for a8 in (0.1, 0.2, 0.5):
-        m, ci = averaged(pool, "sarsa", a8, 0.0, runs)
+        m, ci, curves[f"SARSA, α = {a8}/8"] = averaged(pool, "sarsa", a8, 0.0, runs)
         lines.append(f"| {a8} | {m:.1f} ± {ci:.1f} |")
+    if figure:
+        _, _, curves["SARSA(λ = 0.92), α = 1.2/8"] = averaged(pool, "lambda", 1.2, 0.92, runs)
+        _draw(curves, runs, figure)
     return f"### one-step SARSA, {runs} runs\n\n" + "\n".join(lines)
+
+
+def _draw(curves: dict, runs: int, path: str) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    for name, y in curves.items():
+        ax.plot(np.arange(1, len(y) + 1), y, label=name)
+    ax.set(yscale="log", xlabel="episode", ylabel=f"steps per episode (mean of {runs} runs)",
+           title="Mountain Car, 8 tilings of 8 × 8")
+    ax.legend(frameon=False)
+    fig.tight_layout()
+    fig.savefig(path)
 
 
 def lambda_table(pool, runs: int) -> str:
@@ -70,7 +90,7 @@ def lambda_table(pool, runs: int) -> str:
     for lam in lams:
         cells = []
         for a8 in alphas:
-            m, ci = averaged(pool, "lambda", a8, lam, runs)
+            m, ci, _ = averaged(pool, "lambda", a8, lam, runs)
             cells.append(f"{m:.0f} ± {ci:.0f}")
         lines.append(f"| {lam} | " + " | ".join(cells) + " |")
     return (f"### SARSA(λ), replacing traces, {runs} runs: steps per episode over the first 50 episodes "
@@ -134,6 +154,7 @@ def main() -> None:
     p.add_argument("--cart-episodes", type=int, default=300)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--only", default="cost,sarsa,cart,lambda")
+    p.add_argument("--figure", help="sarsa: also draw the mean curves (and SARSA(λ = 0.92)'s) to this PNG")
     args = p.parse_args()
     only = args.only.split(",")
     with ProcessPoolExecutor(args.workers) as pool:
@@ -142,7 +163,7 @@ def main() -> None:
             if part == "cost":
                 text = cost()
             elif part == "sarsa":
-                text = sarsa_table(pool, args.runs)
+                text = sarsa_table(pool, args.runs, args.figure)
             elif part == "lambda":
                 text = lambda_table(pool, args.lambda_runs)
             else:

@@ -706,11 +706,37 @@ def execute(spec: Spec, out: Path, todo: list[Cell], *, backend: str, workers: i
     bar.close()
 
 
-def _end_with_parent(parent: int) -> None:
+#: what every cell imports: a pool worker forked from the warm server starts with them loaded
+PRELOAD = ("numpy", "scipy.stats", "mujoco", "gymnasium", "rerun", "sim", "sim.recording", "learning",
+           "estimation", "testbed.experiments", "testbed.sweep")
+
+
+def pool_context():
+    """The pool's start method. forkserver where the platform has it: its server is a fresh
+    process (no MuJoCo or rerun thread state of the driver's is carried over, which plain fork
+    would do), it imports :data:`PRELOAD` once, and each worker forks from it with all that
+    loaded. A spawned worker instead spends about 2.5 s importing before its first cell, which
+    made a 12-cell sweep of 0.3 s cells slower on 2 processes than serially. spawn elsewhere."""
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return multiprocessing.get_context("spawn")
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(list(PRELOAD))
+    return ctx
+
+
+def warm_pool() -> None:
+    """Start the forkserver now, so that its imports run while the driver checks the spec."""
+    ctx = pool_context()
+    if ctx.get_start_method() == "forkserver":
+        from multiprocessing import forkserver
+        forkserver.ensure_running()
+
+
+def _end_with_parent(driver: int) -> None:
     """A pool worker's initializer: the worker ends when the sweep's driver does, even by SIGKILL
-    (spawned workers otherwise outlive it, each holding a few hundred MB). On Linux the kernel
-    sends SIGKILL on the parent's death (``PR_SET_PDEATHSIG``); elsewhere a thread watches the
-    parent's pid."""
+    (workers otherwise outlive it, each holding a few hundred MB). On Linux the kernel sends
+    SIGKILL when the worker's parent dies (``PR_SET_PDEATHSIG``): the driver, or the forkserver,
+    which itself ends when the driver does. Everywhere, a thread checks that the driver lives."""
     import signal
     if sys.platform.startswith("linux"):
         import ctypes
@@ -718,13 +744,23 @@ def _end_with_parent(parent: int) -> None:
             ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGKILL))  # 1 = PR_SET_PDEATHSIG
         except (OSError, AttributeError):
             pass
-    if os.getppid() != parent:  # the driver died before the line above took effect
+
+    def alive() -> bool:
+        try:
+            os.kill(driver, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:  # a pid taken by another user's process: the driver is gone
+            return False
+        return True
+
+    if not alive():  # the driver died before the line above took effect
         os._exit(1)
 
     def watch():
         while True:
             time.sleep(1.0)
-            if os.getppid() != parent:
+            if not alive():
                 os._exit(1)
     threading.Thread(target=watch, daemon=True, name="sweep-parent-watch").start()
 
@@ -733,10 +769,9 @@ def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
-    # spawn, not fork: a forked MuJoCo or rerun thread state is not safe to carry into a worker. The
-    # executor (not multiprocessing.Pool, which respawns a worker that dies on start-up and waits
-    # forever) raises BrokenProcessPool when a worker dies.
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+    # The executor (not multiprocessing.Pool, which respawns a worker that dies on start-up and
+    # waits forever) raises BrokenProcessPool when a worker dies.
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(),
                                initializer=_end_with_parent, initargs=(os.getpid(),))
     try:
         queue = iter(jobs)
@@ -810,6 +845,8 @@ def sweep(spec: Spec, out: Path, *, backend: str = "process", workers: int | Non
             raise ConfigError('--backend ray needs Ray: pip install ".[ray]"') from None
         if ray_address and ray_address != "auto":
             _check_reachable(ray_address)
+    if backend == "process" and workers > 1:
+        warm_pool()  # its imports overlap the checks below
     every = prepare(spec, out, max_cells=max_cells)
     have = load_rows(out)
     keep = {k: r for k, r in have.items() if not (retry_failed and r["status"] != "ok")}
