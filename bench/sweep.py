@@ -1,6 +1,11 @@
 """Sweep throughput: a 64-cell learning sweep, serial against the process pool (and Ray).
 
-    python bench/sweep.py [--workers 2] [--ray]
+    python bench/sweep.py [--workers 2] [--ray] [--repeats 3]
+
+Then a small sweep the way a user starts one, ``testbed sweep`` in a fresh process (imports,
+spec checks and the pool's start-up included): 12 cells of about 0.3 s, serial against the
+default backend, each timed ``--repeats`` times, interleaved, median. Targets (issue 25): the
+default backend ≤ 0.8× serial on 12 cells, ≤ 0.55× on 64.
 
 The cells: Q-learning and SARSA × α ∈ {0.1, 0.3, 0.5, 0.7} × 8 seeds on Maze-v0 ``grid3x3``
 (slip 0.2, 120 episodes each). Both backends run the same cells into fresh folders in this
@@ -41,6 +46,29 @@ algorithm = ["q-learning", "sarsa"]
 """
 
 
+SMALL = SPEC.replace("seeds = 8", "seeds = 3").replace("alpha = [0.1, 0.3, 0.5, 0.7]", "alpha = [0.1, 0.5]")
+
+
+def small_sweep(tmp: Path, workers: int, repeats: int) -> None:
+    """12 cells through the command, in fresh processes: what a user waits for."""
+    import statistics
+    import subprocess
+    import sys
+    path = tmp / "small.toml"
+    path.write_text(SMALL)
+    times: dict[str, list[float]] = {"serial": [], "process": []}
+    for k in range(repeats):
+        for backend in times:
+            out = tmp / f"small-{backend}-{k}"
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "testbed.cli", "sweep", str(path), "--out", str(out), "--backend",
+                            backend, "--workers", str(workers), "--quiet"], check=True, capture_output=True)
+            times[backend].append(time.perf_counter() - t0)
+    ser, pool = statistics.median(times["serial"]), statistics.median(times["process"])
+    print(f"12-cell sweep through `testbed sweep` (fresh process, median of {repeats}): serial {ser:.2f} s, "
+          f"process pool ({workers} workers) {pool:.2f} s, {pool / ser:.2f}x serial (target <= 0.8x)")
+
+
 def timed(spec, out: Path, **kw) -> tuple[float, dict]:
     t0 = time.perf_counter()
     res = sweep.sweep(spec, out, **kw)
@@ -51,6 +79,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--ray", action="store_true", help="also time the Ray backend (local cluster)")
+    p.add_argument("--repeats", type=int, default=3, help="runs of each backend in the small sweep")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
@@ -86,7 +115,8 @@ def main(argv=None) -> int:
             same = [{k: v for k, v in r.items() if k != "wall_time"} for r in res["rows"]] == strip
             print(f"  {name:22s} {t:6.2f} s  {t / base_t:5.2f}x serial  cell {1e3 * inside / len(res['rows']):6.1f} ms"
                   f"  overhead {1e3 * overhead:6.1f} ms per cell  table same as serial: {same}")
-        print("  target: process pool <= 0.6x serial")
+        print("  target: process pool <= 0.55x serial")
+        small_sweep(tmp, args.workers, args.repeats)
     return 0
 
 
