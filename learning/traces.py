@@ -45,7 +45,7 @@ class _SparseTraces:
     """Live pairs and their traces, compact arrays; ``pos`` maps a flat pair index to its slot."""
 
     def __init__(self, size: int):
-        self.pos = np.full(size, -1, dtype=np.int64)
+        self.pos = np.full(size, -1)  # -1: no slot; numpy 2 makes an int fill int64 on every platform
         self.idx = np.zeros(size, dtype=np.int64)
         self.val = np.zeros(size)
         self.n = 0
@@ -66,8 +66,8 @@ class _SparseTraces:
         """Drop the pairs whose trace fell below ``threshold`` (every kind of trace here is > 0)."""
         n = self.n
         v = self.val[:n]
-        if n and v.min() < threshold:
-            keep = v >= threshold
+        keep = v >= threshold
+        if not keep.all():
             self.pos[self.idx[:n][~keep]] = -1
             k = int(keep.sum())
             self.idx[:k], self.val[:k] = self.idx[:n][keep], v[keep]
@@ -89,7 +89,7 @@ class _LambdaAgent(TabularAgent):
         self.lam, self.trace, self.threshold = float(lam), trace, float(threshold)
         self._e = _SparseTraces(self.n_states * self.n_actions)
         self._since_prune = 0
-        self._qf = self.q.reshape(-1)  # a flat view: the live pairs' indexes address it
+        self._qf = self.q.ravel()  # a flat view: the live pairs' indexes address it
 
     traces = TRACES
 
@@ -100,7 +100,7 @@ class _LambdaAgent(TabularAgent):
 
     def _restore(self, arrays, meta: dict) -> None:
         super()._restore(arrays, meta)
-        self._qf = self.q.reshape(-1)
+        self._qf = self.q.ravel()
 
     def begin_episode(self) -> None:
         super().begin_episode()
@@ -251,7 +251,7 @@ class TrueOnlineTDLambda(TDLambda):
     """
 
     def __init__(self, n_states: int, *, alpha: float, gamma: float, lam: float, v_init: float = 0.0):
-        super().__init__(n_states, alpha=alpha, gamma=gamma, lam=lam, trace="accumulating", v_init=v_init)
+        super().__init__(n_states, alpha=alpha, gamma=gamma, lam=lam, v_init=v_init)  # update keeps its own trace: the kind is never read
         self.v_old = 0.0
 
     def begin_episode(self) -> None:

@@ -72,8 +72,7 @@ def rms_error(make) -> float:
 ALPHAS = (0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 1.0)
 
 
-@pytest.fixture(scope="module")
-def curves():
+def curves() -> dict:
     out = {}
     for lam in (0.0, 0.4, 0.8, 0.9):
         for name, cls in (("accumulating", TDLambda), ("true-online", TrueOnlineTDLambda)):
@@ -86,14 +85,23 @@ def test_alpha_zero_keeps_the_initial_error():
     assert rms_error(lambda: TDLambda(N_STATES, alpha=0.0, gamma=1.0, lam=0.8)) == pytest.approx(0.5477, abs=1e-4)
 
 
-def test_td_lambda_has_the_books_shape(curves):
+def test_td_lambda_has_the_books_shape_and_true_online_is_steadier():
+    # one test that computes its curves (about 10 s) in its own call, not in a fixture: mutmut times
+    # a test by its call alone and runs the quickest first, so a fixture's cost would make every
+    # mutant of TDLambda a timeout before the tests by hand got to kill it
+    curves_ = curves()
+    _books_shape(curves_)
+    _true_online_at_least_as_good(curves_)
+
+
+def _books_shape(curves):
     best = {lam: ALPHAS[int(np.argmin(curves["accumulating", lam]))] for lam in (0.0, 0.4, 0.8, 0.9)}
     assert best[0.0] >= best[0.4] >= best[0.8] >= best[0.9] and best[0.0] > best[0.9]  # the best α shrinks
     assert min(curves["accumulating", 0.8]) < min(curves["accumulating", 0.0])  # λ = 0.8 beats λ = 0
     assert curves["accumulating", 0.9][-1] > 0.5  # large α with large λ goes wrong, as in the book
 
 
-def test_true_online_is_at_least_as_good_at_each_lambdas_best_alpha(curves):
+def _true_online_at_least_as_good(curves):
     for lam in (0.0, 0.4, 0.8, 0.9):  # each method at its own best α
         assert min(curves["true-online", lam]) <= min(curves["accumulating", lam]) + 1e-12, lam
     assert curves["true-online", 0.0] == pytest.approx(curves["accumulating", 0.0], abs=1e-12)  # λ = 0: TD(0)
@@ -354,6 +362,11 @@ def test_traces_are_pruned_every_16_steps():
     assert true_online._e.n == PRUNE_EVERY - 1
     true_online.update(PRUNE_EVERY - 1, 0, 0.0, PRUNE_EVERY, 0, False, False)
     assert true_online._e.n == 4  # its newest trace is 1 after the step, not 0.5: 1, 0.5, 0.25, 0.125 stay
+    for k in range(PRUNE_EVERY, 2 * PRUNE_EVERY - 1):
+        true_online.update(k, 0, 0.0, k + 1, 0, False, False)
+    assert true_online._e.n == 4 + PRUNE_EVERY - 1  # its counter, too, starts again at 0
+    true_online.update(2 * PRUNE_EVERY - 1, 0, 0.0, 2 * PRUNE_EVERY, 0, False, False)
+    assert true_online._e.n == 4
 
 
 def test_lambda_settings_at_their_ends():
@@ -379,6 +392,18 @@ def test_true_online_sarsa_needs_no_begin_episode_call():
         agent.update(0, 1, 0.1, 1, 0, False, False)
     assert fresh.q.tobytes() == begun.q.tobytes()
     assert fresh.q[0, 1] == pytest.approx(0.1 + 0.3 * (0.1 + 0.9 * 0.2 - 0.1))
+
+
+def test_true_online_td_needs_no_begin_episode_call():
+    # as for the control agent: V_old = 0 from the start (V_old = 1 gives 0.15400000000000003 here)
+    fresh = TrueOnlineTDLambda(3, alpha=0.3, gamma=0.9, lam=0.5)
+    begun = TrueOnlineTDLambda(3, alpha=0.3, gamma=0.9, lam=0.5)
+    begun.begin_episode()
+    for td in (fresh, begun):
+        td.v[:2] = 0.1, 0.2
+        td.update(0, 0.1, 1, False)
+    assert fresh.v.tobytes() == begun.v.tobytes()
+    assert fresh.v[0] == 0.154
 
 
 @pytest.mark.parametrize("kwargs,message", [
