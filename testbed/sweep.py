@@ -765,7 +765,24 @@ def _end_with_parent(driver: int) -> None:
     threading.Thread(target=watch, daemon=True, name="sweep-parent-watch").start()
 
 
+def _ready() -> int:
+    """A pool worker's first task: it answers once the worker is up, with what each cell imports."""
+    return os.getpid()
+
+
+def _stop(pool) -> None:
+    # Python 3.11's executor has no public way to stop running workers (terminate_workers() is
+    # 3.14): end them through its process table, so that no cell goes on after Ctrl-C
+    for proc in list(getattr(pool, "_processes", {}).values()):
+        proc.terminate()
+    pool.shutdown(wait=False, cancel_futures=True)
+
+
 def _execute_pool(jobs: list[dict], workers: int, done) -> None:
+    """The cells on ``workers`` processes. Until the first worker is up (a forkserver's imports,
+    about 2 s here), the driver, which has loaded everything already, runs cells itself: a sweep
+    smaller than the pool's start-up runs as fast as serially, a larger one hands over to the
+    pool, with no estimate of the work needed. Which process ran a cell changes nothing in its row."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
@@ -773,25 +790,42 @@ def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     # waits forever) raises BrokenProcessPool when a worker dies.
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(),
                                initializer=_end_with_parent, initargs=(os.getpid(),))
+    pings: list = []
+
+    def start() -> None:  # a worker's start blocks until the forkserver has done its imports
+        try:
+            pings.extend(pool.submit(_ready) for _ in range(workers))
+        except RuntimeError:  # the pool was shut down meanwhile: every cell ran in the driver
+            pass
+
+    starter = threading.Thread(target=start, daemon=True, name="sweep-pool-start")
     try:
-        queue = iter(jobs)
-        running = {pool.submit(run_cell, job) for job in itertools.islice(queue, 2 * workers)}
-        while running:
+        queue = list(reversed(jobs))  # popped from the end: in order
+        starter.start()
+        while queue and not any(p.done() for p in list(pings)):
+            done(run_cell(queue.pop()))
+        starter.join()
+        for p in pings:
+            if p.done():
+                p.result()  # a worker that died on start-up raises here
+        running = set()
+        while queue or running:
+            while queue and len(running) < 2 * workers:
+                running.add(pool.submit(run_cell, queue.pop()))
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
                 done(fut.result())
-            running |= {pool.submit(run_cell, job) for job in itertools.islice(queue, len(finished))}
     except BrokenProcessPool as exc:
+        _stop(pool)
         raise RuntimeError(f"a sweep worker died ({exc}); the rows so far are kept, run the same command "
                            "again to go on") from None
     except BaseException:
-        # Python 3.11's executor has no public way to stop running workers (terminate_workers() is
-        # 3.14): end them through its process table, so that no cell goes on after Ctrl-C
-        for proc in list(getattr(pool, "_processes", {}).values()):
-            proc.terminate()
-        pool.shutdown(wait=False, cancel_futures=True)
+        _stop(pool)
         raise
-    pool.shutdown()
+    if all(p.done() for p in pings):
+        pool.shutdown()
+    else:  # every cell ran here before a worker was up: no need to wait for them
+        _stop(pool)
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
