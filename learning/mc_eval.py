@@ -84,14 +84,16 @@ def mc_evaluate(env: gym.Env, pi: np.ndarray, episodes: int, *, gamma: float, fi
 
 def soft_shortest_path_policy(layout, epsilon: float = 0.3) -> np.ndarray:
     """A fixed stochastic policy on a maze: the first move of a shortest path to the goal with
-    probability 1 − ε + ε/5, every other action ε/5 (goal cells: uniform)."""
+    probability 1 − ε + ε/5, every other action ε/5 (goal cells and walled-in cells: uniform; a
+    cell with no path to the goal: its first open move, north, east, south, west)."""
     dist = layout.distances_to_goal()
     pi = np.full((layout.n_free, 5), epsilon / 5)
     for cell in layout.free_cells:
         s = layout.cell_index(cell)
-        if cell in layout.goals:
+        moves = layout.neighbours(cell)
+        if cell in layout.goals or not moves:  # a walled-in cell has no first move to favour
             pi[s] = 0.2
             continue
-        best = min(layout.neighbours(cell).items(), key=lambda kv: dist.get(kv[1], math.inf))[0]
+        best = min(moves.items(), key=lambda kv: dist.get(kv[1], math.inf))[0]
         pi[s, best] += 1 - epsilon
     return pi

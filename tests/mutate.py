@@ -58,7 +58,7 @@ TESTS = {
     "learning/traces.py": ["tests/test_traces.py"],
     "learning/train.py": ["tests/test_learning.py", "tests/test_train.py"],
     "learning/planning.py": ["tests/test_learning.py", "tests/test_hmm.py"],
-    "learning/mc_eval.py": ["tests/test_learning.py", "tests/test_mcmc.py", "tests/test_train.py"],
+    "learning/mc_eval.py": ["tests/test_mc_eval.py", "tests/test_learning.py", "tests/test_mcmc.py", "tests/test_train.py"],
     "learning/record.py": ["tests/test_recording.py", "tests/test_verify.py"],
     "estimation/resampling.py": ["tests/test_resampling.py", "tests/test_estimation.py"],
     "estimation/particle_filter.py": ["tests/test_estimation.py", "tests/test_filters.py"],
