@@ -12,6 +12,7 @@ from importlib.metadata import version
 import gymnasium as gym
 import numpy as np
 import pytest
+from fakes import resave as _resave
 
 from learning import (AGENTS, SARSA, DoubleQLearning, EpsilonGreedy, ExpectedSARSA, Greedy, Linear,
                       MonteCarloControl, QLearning, Softmax, check_agent_fits, load_agent, make_agent)
@@ -237,18 +238,6 @@ def test_monte_carlo_episodes_start_afresh():
 def _meta(path):
     with np.load(path) as f:
         return json.loads(str(f["meta"]))
-
-
-def _resave(path, out, change=None, drop=(), **arrays):
-    with np.load(path) as f:
-        data = {k: f[k] for k in f.files if k not in drop}
-    meta = json.loads(str(data["meta"]))
-    if change:
-        change(meta)
-    data["meta"] = np.array(json.dumps(meta))
-    data.update(arrays)
-    np.savez(out, **data)
-    return out
 
 
 def test_the_file_records_format_world_discretizer_and_version(tmp_path):

@@ -2,13 +2,13 @@
 
 import argparse
 import copy
-import json
 import math
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from fakes import resave as _resave
 
 import sim
 from estimation import ParticleFilter
@@ -220,18 +220,6 @@ def test_agent_refuses_another_world_of_the_same_size(tmp_path):
     # the same layout named another way (its text) is the same world
     text = "\n".join(a.grid) + "\n"
     assert load_agent(path, MazeCells(gym.make("testbed/Maze-v0", layout=text)))
-
-
-def _resave(path, out, change=None, **arrays):
-    with np.load(path) as f:
-        data = {k: f[k] for k in f.files}
-    meta = json.loads(str(data["meta"]))
-    if change:
-        change(meta)
-    data["meta"] = np.array(json.dumps(meta))
-    data.update(arrays)
-    np.savez(out, **data)
-    return out
 
 
 def test_agent_files_that_are_wrong_say_which_file_and_field(tmp_path):

@@ -5,6 +5,7 @@ cell (every row a distribution)."""
 
 import numpy as np
 import pytest
+from fakes import Uniforms
 from gymnasium import spaces
 
 import gymnasium as gym
@@ -32,15 +33,6 @@ class Replay(gym.Env):
         return s2, r, terminated, False, {}
 
 
-class Uniforms(np.random.Generator):
-    """A Generator whose ``random()`` returns the given numbers, in order."""
-
-    def __init__(self, *u):
-        super().__init__(np.random.PCG64(0))
-        self.u = list(u)
-
-    def random(self, *args, **kwargs):
-        return self.u.pop(0)
 
 
 UNIFORM = np.full((4, 2), 0.5)

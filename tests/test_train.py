@@ -11,6 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
+from fakes import Uniforms
 from gymnasium import spaces
 
 import gymnasium as gym
@@ -283,15 +284,6 @@ def test_mc_evaluation_steps_and_starts():
     assert plain.options == [None, None] and plain.seeds == [None, None]
 
 
-class Uniforms(np.random.Generator):
-    """A Generator whose ``random()`` returns the given numbers, in order."""
-
-    def __init__(self, *u):
-        super().__init__(np.random.PCG64(0))
-        self.u = list(u)
-
-    def random(self, *args, **kwargs):
-        return self.u.pop(0)
 
 
 def test_mc_evaluation_samples_actions_from_the_rows_cdf():
