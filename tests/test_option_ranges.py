@@ -81,9 +81,12 @@ def _ends(f, kind):
 
 @contextmanager
 def _cut_after(seconds: float):
-    """A Ctrl-C after ``seconds``: a run that started well is interrupted cleanly."""
+    """A Ctrl-C after ``seconds``: a run that started well is interrupted cleanly. The timer sends
+    SIGINT itself, so that a run's sections that defer Ctrl-C (a part written whole) defer it as
+    they would a user's; SIGINT's handler is Python's for the while (a test worker may ignore it)."""
     def fire(signum, frame):
-        raise KeyboardInterrupt
+        signal.raise_signal(signal.SIGINT)
+    old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     old = signal.signal(signal.SIGALRM, fire)
     signal.setitimer(signal.ITIMER_REAL, seconds)
     try:
@@ -91,6 +94,7 @@ def _cut_after(seconds: float):
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, old)
+        signal.signal(signal.SIGINT, old_int)
 
 
 RUN = {learn.LearnConfig: learn.run, estimate.EstimateConfig: estimate.run, localize.LocalizeConfig: localize.run,
