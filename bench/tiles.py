@@ -113,12 +113,22 @@ def cart_run(args) -> float:
 
 
 def cart_table(pool, seeds: int, episodes: int) -> str:
-    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) |", "|---|---:|---:|"]
+    """Each kind on the same seeds (common random numbers), so the difference to the binning is
+    also given per seed, with its own 95% CI: the paired comparison the target asks about."""
+    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) | minus binning, paired (95% CI) |",
+            "|---|---:|---:|---:|"]
+    base = None
     for kind, weights in (("binning 9 x 9 (the cart discretiser)", 81 * 5), ("tiles:2x2/8", 8 * 9 * 5),
-                          ("tiles:3x3/4", 4 * 16 * 5)):
+                          ("tiles:3x3/4", 4 * 16 * 5), ("tiles:5x5/2", 2 * 36 * 5)):
         key = "bins" if kind.startswith("binning") else kind
         vals = np.array(list(pool.map(cart_run, [(key, s, episodes) for s in range(seeds)])))
-        rows.append(f"| {kind} | {weights} | {vals.mean():.2f} ± {1.96 * vals.std(ddof=1) / math.sqrt(seeds):.2f} |")
+        ci = 1.96 * vals.std(ddof=1) / math.sqrt(seeds)
+        if base is None:
+            base, paired = vals, "—"
+        else:
+            d = vals - base
+            paired = f"{d.mean():+.2f} ± {1.96 * d.std(ddof=1) / math.sqrt(seeds):.2f}"
+        rows.append(f"| {kind} | {weights} | {vals.mean():.2f} ± {ci:.2f} | {paired} |")
     return f"### Cart-v0, SARSA, {seeds} seeds of {episodes} episodes of 200 steps\n\n" + "\n".join(rows)
 
 
