@@ -466,6 +466,82 @@ def _run_diff(args) -> int:
     return 1
 
 
+# -- video -------------------------------------------------------------------------------------
+def _setup_video(p: argparse.ArgumentParser) -> None:
+    p.add_argument("file", type=Path, help="a learn, localize, estimate or control recording (.rrd)")
+    p.add_argument("-o", "--output", type=Path, default=None,
+                   help="the video to write (default: the recording's name, .mp4 or with --gif .gif)")
+    p.add_argument("--fps", type=float, default=10.0, help="frames per second of the video (default 10)")
+    p.add_argument("--width", type=int, default=480, help="frame width in pixels, even (default 480)")
+    p.add_argument("--height", type=int, default=480, help="frame height in pixels, even (default 480)")
+    p.add_argument("--from", dest="start", type=int, default=None, metavar="STEP", help="first step shown")
+    p.add_argument("--to", dest="stop", type=int, default=None, metavar="STEP", help="last step shown")
+    p.add_argument("--seed", type=int, default=None, help="the recorded seed to show (default: the first)")
+    p.add_argument("--overlay", default="none",
+                   help="comma list of particles, estimate, belief, rays, none (default none): the MCL cloud "
+                        "coloured by weight, the estimates (for the cart: each filter's position and 2σ band, "
+                        "and the reference or the reading)")
+    p.add_argument("--exact", action="store_true",
+                   help="render every frame with MuJoCo (slow) instead of drawing the robot over one render")
+    p.add_argument("--gif", action="store_true", help="write an animated GIF instead of an MP4")
+
+
+def video_path(output: Path | None, rec_path: Path, gif: bool) -> Path:
+    """Where ``video`` writes: ``-o`` (its suffix added when it has none) or beside the recording;
+    ``CliError`` for a suffix that is not the format's or a folder that does not exist."""
+    suffix = ".gif" if gif else ".mp4"
+    out = rec_path.with_suffix(suffix) if output is None else output
+    if output is not None and output.is_dir():
+        out = output / rec_path.with_suffix(suffix).name
+    elif out.suffix == "":
+        out = out.with_suffix(suffix)
+    if out.suffix.lower() != suffix:
+        raise CliError(f"-o {output}: {'--gif writes a .gif' if gif else 'the video is an .mp4 (or --gif)'}", 2)
+    if not out.parent.is_dir():
+        raise CliError(f"-o {output}: the folder {out.parent} does not exist", 2)
+    return out
+
+
+def _run_video(args) -> int:
+    from sim.video import VideoError
+
+    from . import video
+    for name, v, low in (("--width", args.width, 16), ("--height", args.height, 16)):
+        if v < low or v % 2 or v > 4096:
+            raise CliError(f"{name} = {v}: must be an even number of pixels from {low} to 4096", 2)
+    if not 0 < args.fps <= 240:
+        raise CliError(f"--fps = {args.fps:g}: must be > 0 and <= 240", 2)
+    if args.start is not None and args.stop is not None and args.start > args.stop:
+        raise CliError(f"--from {args.start} is after --to {args.stop}", 2)
+    try:
+        overlays = video.parse_overlays(args.overlay)
+        out = video_path(args.output, args.file, args.gif)
+        rec = _read(args.file)
+        from sim.render import gl_available
+        from sim.video import check_writer
+        check_writer(args.gif)
+        if not gl_available():
+            raise VideoError("no offscreen OpenGL here: install Mesa's EGL (apt install libegl1 libgl1-mesa-dri) "
+                             "or OSMesa (apt install libosmesa6) and set MUJOCO_GL=egl or MUJOCO_GL=osmesa")
+        track = video.plan(rec, seed=args.seed)
+        video.check_overlays(track, overlays)
+        shown = track.select(args.start, args.stop)
+        if not len(shown.steps):
+            raise VideoError(f"--from {args.start} --to {args.stop}: no recorded step there (the recording has "
+                             f"steps {int(track.steps[0])} to {int(track.steps[-1])})" if len(track.steps)
+                             else f"{args.file}: no recorded step to render")
+    except VideoError as exc:
+        raise CliError(str(exc), 2) from None
+    _warn_truncated(rec)
+    t0 = time.perf_counter()
+    n = video.render(shown, out, width=args.width, height=args.height, fps=args.fps, overlays=overlays,
+                     exact=args.exact, gif=args.gif, progress=progress_on(args))
+    dt = time.perf_counter() - t0
+    print(f"wrote {out}: {n} frames of {shown.what}, steps {int(shown.steps[0])} to {int(shown.steps[-1])}, "
+          f"{args.width}x{args.height} at {args.fps:g} frames/s ({n / dt:.0f} rendered per second)")
+    return 0
+
+
 # -- sweep -------------------------------------------------------------------------------------
 def _setup_sweep(p: argparse.ArgumentParser) -> None:
     from . import sweep
@@ -530,6 +606,8 @@ COMMANDS = {
                                      "localisation)"),
     "diff": (_setup_diff, _run_diff, "whether two recordings hold the same data, and where they first differ"),
     "view": (_setup_view, _run_view, "open a recording in the rerun viewer, or print how to"),
+    "video": (_setup_video, _run_video, "render a recording headless to an MP4 or a GIF: the robot or the cart "
+                                        "from its recorded poses, with the estimates drawn over it"),
     "worlds": (_setup_worlds, _run_worlds, "list the maze layouts and the environments"),
 }
 #: Subcommands that write into --out.

@@ -1,0 +1,353 @@
+"""Frames of a recorded run, re-rendered headless, and writing them as MP4 or GIF.
+
+A full MuJoCo render per frame costs 0.2–0.5 s with software GL, so the fast path renders
+the static scene once with the moving bodies hidden (:meth:`Scene.background`) and draws
+those bodies per frame with numpy (:meth:`Scene.composite`): a box as the polygon of its
+projected corners, a cylinder or sphere as a disc with a heading line. :meth:`Scene.exact`
+renders every frame with MuJoCo instead. Either way the frames depend only on the poses
+given: the same poses give the same pixels.
+
+- :class:`Projection` — world → pixel of one camera, from MuJoCo's camera pose and ``fovy``;
+- :func:`draw_disc`, :func:`draw_ring`, :func:`draw_line`, :func:`draw_points`,
+  :func:`draw_polygon`, :func:`draw_rect`, :func:`draw_text` — in-place drawing on an
+  ``(H, W, 3)`` uint8 frame, clipped to it;
+- :func:`weight_colors` — blue (light) to red (heavy), for particle clouds;
+- :class:`VideoWriter` — MP4 (H.264, imageio-ffmpeg) or GIF (imageio + pillow), written to
+  a temporary file and moved into place when closed, so a failed run leaves nothing.
+
+Nothing here knows what a recording holds: ``testbed/video.py`` reads the recording and
+calls these.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Self
+
+import mujoco
+import numpy as np
+
+#: Geoms of moving bodies go to this group, which MuJoCo's default scene option leaves off.
+HIDDEN_GROUP = 5
+
+
+class VideoError(ValueError):
+    """Something a video cannot be made from, or written with (one line)."""
+
+
+class Projection:
+    """World points → pixel coordinates (column, row; continuous, pixel ``i`` covers ``[i, i+1)``)
+    of a MuJoCo camera rendering ``width`` × ``height`` frames.
+
+    MuJoCo's camera looks along its −z axis with +y up and ``fovy`` the vertical field of view;
+    :class:`mujoco.Renderer` returns row 0 at the top."""
+
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, camera: str | int, width: int, height: int):
+        cam = model.camera(camera).id
+        self.width, self.height = width, height
+        self.origin = np.array(data.cam_xpos[cam], dtype=np.float64)
+        self.rot = np.array(data.cam_xmat[cam], dtype=np.float64).reshape(3, 3)  # columns: camera axes
+        self.focal = 0.5 * height / math.tan(math.radians(float(model.cam_fovy[cam])) / 2)
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        p = (np.asarray(points, dtype=np.float64).reshape(-1, 3) - self.origin) @ self.rot
+        depth = -p[:, 2]
+        return np.column_stack([0.5 * self.width + self.focal * p[:, 0] / depth,
+                                0.5 * self.height - self.focal * p[:, 1] / depth])
+
+    def scale(self, point: np.ndarray) -> float:
+        """Pixels per metre at ``point``, across the view."""
+        p = (np.asarray(point, dtype=np.float64) - self.origin) @ self.rot
+        return self.focal / -p[2]
+
+
+class Scene:
+    """One model seen from one camera; ``moving`` names the bodies drawn per frame.
+
+    Changes the model: the moving bodies' geoms go to :data:`HIDDEN_GROUP` (the exact render
+    turns that group back on), and the offscreen buffer grows to the frame size."""
+
+    def __init__(self, model: mujoco.MjModel, width: int, height: int, camera: str | int, moving: list[str]):
+        self.model, self.width, self.height, self.camera = model, width, height, camera
+        model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
+        model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
+        self.data = mujoco.MjData(model)
+        body_ids = [model.body(b).id for b in moving]
+        self.geoms = [g for g in range(model.ngeom) if int(model.geom_bodyid[g]) in body_ids]
+        for g in self.geoms:
+            model.geom_group[g] = HIDDEN_GROUP
+        for site in range(model.nsite):  # a moving body's sites (its rangefinders) would stay behind as dots
+            if int(model.site_bodyid[site]) in body_ids:
+                model.site_group[site] = HIDDEN_GROUP
+        mujoco.mj_forward(model, self.data)
+        self.projection = Projection(model, self.data, camera, width, height)
+        self._renderer: mujoco.Renderer | None = None
+        self._option = mujoco.MjvOption()
+        self._option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = False
+        self._background: np.ndarray | None = None
+
+    def _render(self, qpos: np.ndarray | None, hidden: bool) -> np.ndarray:
+        if self._renderer is None:
+            self._renderer = mujoco.Renderer(self.model, self.height, self.width)
+        if qpos is not None:
+            self.data.qpos[:] = qpos
+        mujoco.mj_forward(self.model, self.data)
+        self._option.geomgroup[HIDDEN_GROUP] = 0 if hidden else 1
+        self._option.sitegroup[HIDDEN_GROUP] = 0
+        self._renderer.update_scene(self.data, camera=self.camera, scene_option=self._option)
+        return self._renderer.render()
+
+    def background(self) -> np.ndarray:
+        """The scene without the moving bodies, rendered once (a read-only array)."""
+        if self._background is None:
+            self._background = self._render(None, hidden=True)
+            self._background.flags.writeable = False
+        return self._background
+
+    def exact(self, qpos: np.ndarray) -> np.ndarray:
+        """A full MuJoCo render with the bodies at ``qpos`` (sets the scene's ``data.qpos``)."""
+        return self._render(qpos, hidden=False)
+
+    def composite(self, qpos: np.ndarray) -> np.ndarray:
+        """The background with the moving bodies at ``qpos`` drawn over it: a new frame (sets
+        the scene's ``data.qpos``; kinematics only, no physics)."""
+        frame = self.background().copy()
+        d = self.data
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)
+        proj = self.projection
+        # Lower geoms first, so that a robot's nose lands on its chassis.
+        tops = []
+        for g in self.geoms:
+            size, rot = self.model.geom_size[g], d.geom_xmat[g].reshape(3, 3)
+            tops.append(float(d.geom_xpos[g][2] + abs(rot[2]) @ size))
+        for _, g in sorted(zip(tops, self.geoms)):
+            _draw_geom(frame, proj, self.model, d, g)
+        return frame
+
+    def close(self) -> None:
+        """Frees the GL context (the scene renders again on demand)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+def _shade(rgba: np.ndarray, k: float = 1.0) -> tuple[int, int, int]:
+    return tuple(int(min(255, round(255 * k * c))) for c in rgba[:3])
+
+
+def _draw_geom(frame: np.ndarray, proj: Projection, model: mujoco.MjModel, data: mujoco.MjData, g: int) -> None:
+    gtype = int(model.geom_type[g])
+    pos, rot, size = data.geom_xpos[g], data.geom_xmat[g].reshape(3, 3), model.geom_size[g]
+    color = _shade(model.geom_rgba[g])
+    if gtype == mujoco.mjtGeom.mjGEOM_BOX:
+        corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]) * size
+        draw_polygon(frame, _hull(proj(pos + corners @ rot.T)), color)
+    elif gtype in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_SPHERE, mujoco.mjtGeom.mjGEOM_CAPSULE):
+        half = size[1] if gtype != mujoco.mjtGeom.mjGEOM_SPHERE else size[0]
+        top = pos + rot[:, 2] * half  # the face the top camera sees
+        centre = proj(top)[0]
+        r = size[0] * proj.scale(top)
+        draw_disc(frame, centre, r, color)
+        draw_ring(frame, centre, r, _shade(model.geom_rgba[g], 0.6), width=max(1.0, r / 10))
+        rim = proj(top + rot[:, 0] * size[0])[0]  # the body's x axis: its heading
+        draw_line(frame, centre, rim, _shade(model.geom_rgba[g], 0.3), width=max(1.0, r / 6))
+
+
+def _cross(a, b) -> float:
+    return float(a[0] * b[1] - a[1] * b[0])
+
+
+def _hull(pts: np.ndarray) -> np.ndarray:
+    """The convex hull of 2-D points, counter-clockwise (monotone chain)."""
+    pts = pts[np.lexsort((pts[:, 1], pts[:, 0]))]
+
+    def half(points):
+        out: list = []
+        for p in points:
+            while len(out) >= 2 and _cross(out[-1] - out[-2], p - out[-2]) <= 0:
+                out.pop()
+            out.append(p)
+        return out[:-1]
+    return np.array(half(pts) + half(pts[::-1]))
+
+
+# -- drawing ---------------------------------------------------------------------------------
+def _box(frame: np.ndarray, lo_x: float, lo_y: float, hi_x: float, hi_y: float):
+    h, w = frame.shape[:2]
+    x0, y0 = max(0, math.floor(lo_x)), max(0, math.floor(lo_y))
+    x1, y1 = min(w, math.ceil(hi_x) + 1), min(h, math.ceil(hi_y) + 1)
+    if x0 >= x1 or y0 >= y1:
+        return None
+    ys, xs = np.mgrid[y0:y1, x0:x1]
+    return (slice(y0, y1), slice(x0, x1)), xs + 0.5, ys + 0.5
+
+
+def draw_disc(frame: np.ndarray, centre, radius: float, color) -> None:
+    """Fills the pixels whose centres lie within ``radius`` of ``centre`` (in place)."""
+    cx, cy = float(centre[0]), float(centre[1])
+    box = _box(frame, cx - radius, cy - radius, cx + radius, cy + radius)
+    if box is not None:
+        sl, xs, ys = box
+        frame[sl][(xs - cx) ** 2 + (ys - cy) ** 2 <= radius * radius] = color
+
+
+def draw_ring(frame: np.ndarray, centre, radius: float, color, width: float = 1.0) -> None:
+    """Draws a circle's outline ``width`` pixels wide inside ``radius`` (in place)."""
+    cx, cy = float(centre[0]), float(centre[1])
+    box = _box(frame, cx - radius, cy - radius, cx + radius, cy + radius)
+    if box is not None:
+        sl, xs, ys = box
+        d2 = (xs - cx) ** 2 + (ys - cy) ** 2
+        frame[sl][(d2 <= radius * radius) & (d2 >= max(0.0, radius - width) ** 2)] = color
+
+
+def draw_line(frame: np.ndarray, a, b, color, width: float = 1.0) -> None:
+    """Sets the pixels whose centres lie within ``width / 2`` of the segment ``a``–``b`` (in place)."""
+    ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+    half = max(0.5, width / 2)
+    box = _box(frame, min(ax, bx) - half, min(ay, by) - half, max(ax, bx) + half, max(ay, by) + half)
+    if box is None:
+        return
+    sl, xs, ys = box
+    dx, dy = bx - ax, by - ay
+    n2 = dx * dx + dy * dy
+    t = np.clip(((xs - ax) * dx + (ys - ay) * dy) / n2, 0.0, 1.0) if n2 > 0 else np.zeros_like(xs)
+    frame[sl][(xs - ax - t * dx) ** 2 + (ys - ay - t * dy) ** 2 <= half * half] = color
+
+
+def draw_polygon(frame: np.ndarray, pts: np.ndarray, color) -> None:
+    """Fills a convex polygon given counter-clockwise or clockwise (in place)."""
+    if len(pts) < 3:
+        return
+    box = _box(frame, pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max())
+    if box is None:
+        return
+    sl, xs, ys = box
+    sign = float(np.sign(_cross(pts[1] - pts[0], pts[2] - pts[0]))) or 1.0
+    inside = np.ones(xs.shape, dtype=bool)
+    for p, q in zip(pts, np.roll(pts, -1, axis=0)):
+        inside &= sign * ((q[0] - p[0]) * (ys - p[1]) - (q[1] - p[1]) * (xs - p[0])) >= 0
+    frame[sl][inside] = color
+
+
+def draw_rect(frame: np.ndarray, x0: float, y0: float, x1: float, y1: float, color) -> None:
+    """Fills the axis-aligned rectangle of pixel centres in ``[x0, x1] × [y0, y1]`` (in place)."""
+    box = _box(frame, min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+    if box is not None:
+        sl, xs, ys = box
+        frame[sl][(xs >= min(x0, x1)) & (xs <= max(x0, x1)) & (ys >= min(y0, y1)) & (ys <= max(y0, y1))] = color
+
+
+def draw_points(frame: np.ndarray, uv: np.ndarray, colors: np.ndarray, size: int = 1) -> None:
+    """Squares of ``size`` pixels at ``uv`` (``(n, 2)`` pixel coordinates), each its colour (``(n, 3)``
+    uint8); later points cover earlier ones, points outside the frame are dropped (in place)."""
+    h, w = frame.shape[:2]
+    base = np.floor(np.asarray(uv, dtype=np.float64)).astype(np.int64) - (size - 1) // 2
+    for dy in range(size):
+        for dx in range(size):
+            x, y = base[:, 0] + dx, base[:, 1] + dy
+            ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+            frame[y[ok], x[ok]] = colors[ok]
+
+
+def weight_colors(weights: np.ndarray) -> np.ndarray:
+    """``(n, 3)`` uint8: blue for the lightest weights to red for the heaviest (relative to the max)."""
+    w = np.asarray(weights, dtype=np.float64)
+    top = w.max() if w.size else 0.0
+    r = w / top if top > 0 else np.zeros_like(w)
+    rgb = np.column_stack([40 + 215 * r, 60 + 40 * (1 - r), 255 * (1 - r)])
+    return np.clip(np.round(rgb), 0, 255).astype(np.uint8)
+
+
+_FONT_CACHE: dict = {}
+
+
+def draw_text(frame: np.ndarray, text: str, *, height: int | None = None,
+              color=(255, 255, 255), background=(0, 0, 0)) -> None:
+    """A caption strip across the top of ``frame`` (in place), with pillow's built-in font;
+    strips are cached by text and size, since a caption usually stays for many frames."""
+    h, w = frame.shape[:2]
+    strip_h = height or max(10, h // 14)
+    key = (text, w, strip_h, tuple(color), tuple(background))
+    strip = _FONT_CACHE.get(key)
+    if strip is None:
+        from PIL import Image, ImageDraw, ImageFont
+        img = Image.new("RGB", (w, strip_h), tuple(background))
+        try:
+            font = ImageFont.load_default(size=max(8, int(strip_h * 0.75)))
+        except TypeError:  # pillow < 10.1: one bitmap size
+            font = ImageFont.load_default()
+        ImageDraw.Draw(img).text((max(2, strip_h // 4), strip_h // 2), text, fill=tuple(color), font=font,
+                                 anchor="lm")
+        strip = np.asarray(img, dtype=np.uint8)
+        if len(_FONT_CACHE) > 256:
+            _FONT_CACHE.clear()
+        _FONT_CACHE[key] = strip
+    frame[:strip_h] = strip[: min(strip_h, h)]
+
+
+# -- writing ---------------------------------------------------------------------------------
+def check_writer(gif: bool) -> None:
+    """``VideoError`` naming the package to install when this format cannot be written here."""
+    try:
+        import imageio  # noqa: F401
+        if gif:
+            import PIL  # noqa: F401
+        else:
+            import imageio_ffmpeg
+            imageio_ffmpeg.get_ffmpeg_exe()
+    except (ImportError, RuntimeError) as exc:
+        raise VideoError(f"cannot write {'GIF' if gif else 'MP4'} here ({exc}); install the video extra: "
+                         'pip install ".[video]"') from None
+
+
+class VideoWriter:
+    """Frames to ``path``: MP4 (H.264, yuv420p) or, with ``gif``, an animated GIF. The file appears
+    only when :meth:`close` succeeds; :meth:`abort` (or an exception inside a ``with``) removes
+    what was written. Frame sizes must be even (H.264's chroma is subsampled)."""
+
+    def __init__(self, path: str | Path, fps: float, *, gif: bool = False, quality: int = 7):
+        check_writer(gif)
+        self.path = Path(path)
+        self.part = self.path.with_name(f".{self.path.name}.part{self.path.suffix or ('.gif' if gif else '.mp4')}")
+        self.fps, self.gif, self.frames = float(fps), gif, 0
+        import imageio.v2 as iio
+        if gif:
+            # pillow's GIF writer takes each frame's duration in milliseconds; loop forever
+            self._writer = iio.get_writer(self.part, format="GIF", mode="I", duration=1000.0 / self.fps, loop=0)
+        else:
+            self._writer = iio.get_writer(self.part, format="FFMPEG", mode="I", fps=self.fps, codec="libx264",
+                                          quality=quality, pixelformat="yuv420p", macro_block_size=2,
+                                          ffmpeg_log_level="error",
+                                          ffmpeg_params=["-preset", "veryfast", "-threads", "2"])
+
+    def write(self, frame: np.ndarray) -> None:
+        """Appends one ``(H, W, 3)`` uint8 frame."""
+        self._writer.append_data(frame)
+        self.frames += 1
+
+    def close(self) -> Path:
+        """Finishes the file and moves it to ``path``; returns ``path``."""
+        self._writer.close()
+        os.replace(self.part, self.path)
+        return self.path
+
+    def abort(self) -> None:
+        """Stops writing and removes the partial file."""
+        try:
+            self._writer.close()
+        except (OSError, RuntimeError, ValueError, BrokenPipeError):  # an encoder that failed mid-frame may fail
+            pass                                                       # again here; the file goes anyway
+        self.part.unlink(missing_ok=True)
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
