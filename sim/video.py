@@ -9,7 +9,7 @@ given: the same poses give the same pixels.
 
 - :class:`Projection` — world → pixel of one camera, from MuJoCo's camera pose and ``fovy``;
 - :func:`draw_disc`, :func:`draw_ring`, :func:`draw_line`, :func:`draw_points`,
-  :func:`draw_polygon`, :func:`draw_rect`, :func:`draw_text` — in-place drawing on an
+  :func:`draw_polygon`, :func:`draw_rect`, :func:`shade_rect`, :func:`draw_text` — in-place drawing on an
   ``(H, W, 3)`` uint8 frame, clipped to it;
 - :func:`weight_colors` — blue (light) to red (heavy), for particle clouds;
 - :class:`VideoWriter` — MP4 (H.264, imageio-ffmpeg) or GIF (imageio + pillow), written to
@@ -110,10 +110,13 @@ class Scene:
         """A full MuJoCo render with the bodies at ``qpos`` (sets the scene's ``data.qpos``)."""
         return self._render(qpos, hidden=False)
 
-    def composite(self, qpos: np.ndarray) -> np.ndarray:
+    def composite(self, qpos: np.ndarray, under=None) -> np.ndarray:
         """The background with the moving bodies at ``qpos`` drawn over it: a new frame (sets
-        the scene's ``data.qpos``; kinematics only, no physics)."""
+        the scene's ``data.qpos``; kinematics only, no physics). ``under(frame)``, when given,
+        draws on the background first, beneath the bodies."""
         frame = self.background().copy()
+        if under is not None:
+            under(frame)
         d = self.data
         d.qpos[:] = qpos
         mujoco.mj_kinematics(self.model, d)
@@ -239,6 +242,18 @@ def draw_rect(frame: np.ndarray, x0: float, y0: float, x1: float, y1: float, col
     if box is not None:
         sl, xs, ys = box
         frame[sl][(xs >= min(x0, x1)) & (xs <= max(x0, x1)) & (ys >= min(y0, y1)) & (ys <= max(y0, y1))] = color
+
+
+def shade_rect(frame: np.ndarray, x0: float, y0: float, x1: float, y1: float, color, alpha: float) -> None:
+    """Blends ``color`` over the rectangle's pixels with opacity ``alpha`` in [0, 1] (in place)."""
+    box = _box(frame, min(x0, x1), min(y0, y1), max(x0, x1), max(y0, y1))
+    if box is None or alpha <= 0:
+        return
+    sl, xs, ys = box
+    inside = (xs >= min(x0, x1)) & (xs <= max(x0, x1)) & (ys >= min(y0, y1)) & (ys <= max(y0, y1))
+    region = frame[sl]
+    mixed = (1.0 - alpha) * region[inside] + alpha * np.asarray(color, dtype=np.float64)
+    region[inside] = np.clip(np.round(mixed), 0, 255).astype(np.uint8)
 
 
 def draw_points(frame: np.ndarray, uv: np.ndarray, colors: np.ndarray, size: int = 1) -> None:

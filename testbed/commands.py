@@ -468,7 +468,7 @@ def _run_diff(args) -> int:
 
 # -- video -------------------------------------------------------------------------------------
 def _setup_video(p: argparse.ArgumentParser) -> None:
-    p.add_argument("file", type=Path, help="a learn, localize, estimate or control recording (.rrd)")
+    p.add_argument("file", type=Path, help="a learn, localize, navigate, estimate or control recording (.rrd)")
     p.add_argument("-o", "--output", type=Path, default=None,
                    help="the video to write (default: the recording's name, .mp4 or with --gif .gif)")
     p.add_argument("--fps", type=float, default=10.0, help="frames per second of the video (default 10)")
@@ -480,7 +480,7 @@ def _setup_video(p: argparse.ArgumentParser) -> None:
     p.add_argument("--overlay", default="none",
                    help="comma list of particles, estimate, belief, rays, none (default none): the MCL cloud "
                         "coloured by weight, the estimates (for the cart: each filter's position and 2σ band, "
-                        "and the reference or the reading)")
+                        "and the reference or the reading), a navigate run's belief over the cells")
     p.add_argument("--exact", action="store_true",
                    help="render every frame with MuJoCo (slow) instead of drawing the robot over one render")
     p.add_argument("--gif", action="store_true", help="write an animated GIF instead of an MP4")

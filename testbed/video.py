@@ -18,6 +18,8 @@ import numpy as np
 from sim.video import VideoError
 
 OVERLAYS = ("particles", "estimate", "belief", "rays", "none")
+#: Overlays drawn on the floor, beneath the robot.
+UNDER = ("belief",)
 
 #: One colour per estimator, in the order a recording lists them.
 _PALETTE = [(220, 20, 20), (20, 110, 230), (200, 0, 200), (0, 160, 80), (240, 150, 0), (0, 170, 170)]
@@ -85,10 +87,12 @@ def plan(rec, *, seed: int | None = None) -> Track:
         return _plan_learn(rec, seed)
     if kind == "localize":
         return _plan_localize(rec, seed)
+    if kind == "navigate":
+        return _plan_navigate(rec, seed)
     if kind in ("estimate", "control"):
         return _plan_cart(rec, seed, kind)
     raise VideoError(f"{rec.path}: a {kind or 'unknown'} recording holds no poses to render "
-                     "(testbed video takes learn, localize and estimate recordings)")
+                     "(testbed video takes learn, localize, navigate, estimate and control recordings)")
 
 
 # -- the maze ---------------------------------------------------------------------------------
@@ -196,6 +200,44 @@ def _plan_localize(rec, seed: int | None) -> Track:
     return Track(model, "top", ["robot"], steps, qpos, what, None, overlays)
 
 
+def _plan_navigate(rec, seed: int | None) -> Track:
+    from learning.record import read_navigation
+    from sim.video import shade_rect
+    nav = read_navigation(rec)
+    runs = {k: v for k, v in (nav or {}).get("runs", {}).items() if any("pose" in r for r in v.values())}
+    if not runs:
+        raise VideoError(f"{rec.path}: the navigate recording holds no recorded walk (see --record-seeds)")
+    k = _pick_seed(sorted(runs), seed, "navigate")
+    config = rec.metadata.get("config") or {}
+    order = [p.replace("/", "_") for p in config.get("policies", [])]
+    policy = next((p for p in order if p in runs[k] and "pose" in runs[k][p]),
+                  next(p for p in sorted(runs[k]) if "pose" in runs[k][p]))
+    walk = runs[k][policy]
+    layout = config.get("layout", "labyrinth")
+    lay, model = _maze_model(layout)
+    poses = walk["pose"]
+    overlays = {}
+    beliefs = walk.get("beliefs")
+    if beliefs is not None and beliefs.ndim == 2 and beliefs.shape[1] == lay.n_free:
+        s = lay.cell_size
+
+        def belief(frame, i, proj):
+            if i >= len(beliefs):
+                return
+            b = beliefs[i]
+            top = b.max()
+            for cell in lay.free_cells:
+                v = b[lay.cell_index(cell)] / top if top > 0 else 0.0
+                if v <= 0.0:
+                    continue
+                x, y = lay.cell_to_world(cell)
+                (u0, v0), (u1, v1) = proj(np.array([[x - 0.45 * s, y + 0.45 * s, 0.0], [x + 0.45 * s, y - 0.45 * s, 0.0]]))
+                shade_rect(frame, u0, v0, u1, v1, (230, 30, 30), 0.65 * float(v))
+        overlays["belief"] = belief
+    return Track(model, "top", ["robot"], np.arange(len(poses)), np.asarray(poses[:, :3], dtype=np.float64),
+                 f"seed {k} of navigate ({policy}) on {layout}", None, overlays)
+
+
 # -- the cart ---------------------------------------------------------------------------------
 def _plan_cart(rec, seed: int | None, kind: str) -> Track:
     from sim.video import draw_line, draw_rect
@@ -271,12 +313,20 @@ def frames(track: Track, *, width: int, height: int, overlays: list[str] = (), e
     scene = Scene(track.model, width, height, track.camera, track.moving)
     index = track.frame_index if track.frame_index is not None else np.arange(len(track.steps))
     try:
+        # A belief shades the floor: beneath the robot on the fast path, over it (translucent) when exact.
+        below = [o for o in overlays if o in UNDER and not exact]
+        above = [o for o in overlays if o not in below]
         for n, q in enumerate(track.qpos):
-            frame = scene.exact(q) if exact else scene.composite(q)
+            i = int(index[n])
+
+            def under(frame, i=i):
+                for name in below:
+                    track.overlays[name](frame, i, scene.projection)
+            frame = scene.exact(q) if exact else scene.composite(q, under if below else None)
             if not frame.flags.writeable:
                 frame = frame.copy()
-            for name in overlays:
-                track.overlays[name](frame, int(index[n]), scene.projection)
+            for name in above:
+                track.overlays[name](frame, i, scene.projection)
             if track.captions is not None:
                 draw_text(frame, track.captions[n])
             yield frame

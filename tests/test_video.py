@@ -25,7 +25,9 @@ def recs(tmp_path_factory):
                  "--particles", "300", "--methods", "mcl,hmm", "--layout", "grid3x3", "--out", str(out / "loc")]) == 0
     assert main(["estimate", "--quiet", "--scenarios", "gaussian", "--filters", "kf,pf", "--particles", "50",
                  "--steps", "20", "--out", str(out / "est")]) == 0
-    return {k: next((out / k).glob("*.rrd")) for k in ("learn", "loc", "est")}
+    assert main(["navigate", "--quiet", "--seeds", "1", "--record-seeds", "1", "--policies", "mls", "--layout",
+                 "grid3x3", "--max-steps", "10", "--out", str(out / "nav")]) == 0
+    return {k: next((out / k).glob("*.rrd")) for k in ("learn", "loc", "est", "nav")}
 
 
 def _frames(path, n=None, **kw):
@@ -123,6 +125,27 @@ def _walk_recording(path, moves):
         env.close()
 
 
+def test_a_navigate_run_shades_its_belief_beneath_the_robot(recs, tmp_path, needs_gl):
+    from learning.record import read_navigation
+    from testbed import video
+    rec = read_recording(recs["nav"])
+    track = video.plan(rec)
+    walk = read_navigation(rec)["runs"][0]["mls"]
+    assert np.array_equal(track.qpos, walk["pose"]) and "belief" in track.overlays
+    plain, shaded = _frames(recs["nav"], 2), _frames(recs["nav"], 2, overlays=["belief"])
+    assert _digest(shaded) == _digest(_frames(recs["nav"], 2, overlays=["belief"]))
+    changed = np.any(plain[0] != shaded[0], axis=2)
+    assert 0 < changed.mean() < 0.5  # some cells shaded, not the whole frame
+    # beneath the robot: its centre pixel is the same with the belief as without
+    from sim.video import Scene
+    from sim.worlds import ROBOT
+    proj = Scene(build_maze(load_layout("grid3x3")).compile(), 64, 64, "top", ["robot"]).projection
+    u, v = np.floor(proj(np.array([walk["pose"][0, 0], walk["pose"][0, 1], ROBOT["z"]]))[0]).astype(int)
+    assert np.array_equal(plain[0][v, u], shaded[0][v, u])
+    assert main(["video", str(recs["nav"]), "-o", str(tmp_path / "nav.mp4"), "--overlay", "belief", "--width", "32",
+                 "--height", "32", "--quiet"]) == 0
+
+
 def test_a_truncated_recording_renders_what_is_there_and_says_so(tmp_path, capsys, needs_gl):
     import imageio.v2 as iio
     full = tmp_path / "walk.rrd"
@@ -156,6 +179,7 @@ def test_a_truncated_recording_renders_what_is_there_and_says_so(tmp_path, capsy
     (lambda r, t: [str(r["loc"]), "--from", "5", "--to", "2"], "after --to"),
     (lambda r, t: [str(r["loc"]), "--seed", "99"], "not in the recording"),
     (lambda r, t: [str(r["learn"]), "--overlay", "particles"], "cannot give it"),
+    (lambda r, t: [str(r["loc"]), "--overlay", "belief"], "cannot give it"),
     (lambda r, t: [str(r["loc"]), "-o", str(t / "nowhere" / "x.mp4")], "does not exist"),
     (lambda r, t: [str(r["loc"]), "--from", "500"], "no recorded step"),
     (lambda r, t: [str(r["loc"]), "--width", "63"], "even"),
