@@ -75,7 +75,7 @@ TESTS = {
     "estimation/localize.py": ["tests/test_hmm.py"],
     "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py"],
     "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py"],
-    "testbed/sweep.py": ["tests/test_sweep.py"],
+    "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
 }
 
 COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]

@@ -50,7 +50,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import ConfigError, _fields, from_dict, load_toml
+from ..config import ConfigError, _fields, from_dict, load_toml
 
 SPEC_KEYS = ("experiment", "seeds", "seed", "base", "grid", "random", "probe_every")
 BACKENDS = ("process", "serial", "ray")
@@ -101,7 +101,7 @@ def _flatten(table: dict, prefix: str = "") -> dict:
 
 
 def _cls(experiment: str):
-    from .experiments import EXPERIMENTS
+    from ..experiments import EXPERIMENTS
     return EXPERIMENTS[experiment][0]
 
 
@@ -126,7 +126,7 @@ def load_spec(path: Path) -> Spec:
     for k in data:
         if k not in SPEC_KEYS:
             raise ConfigError(f"{src}: unknown key {k!r} (known: {', '.join(SPEC_KEYS)})")
-    from .experiments import EXPERIMENTS
+    from ..experiments import EXPERIMENTS
     experiment = data.get("experiment")
     if experiment not in EXPERIMENTS:
         raise ConfigError(f"{src}: experiment = {experiment!r}: must be one of {', '.join(EXPERIMENTS)}")
@@ -282,7 +282,7 @@ def check_cells(spec: Spec, todo: list[Cell]) -> None:
         where = f"{spec.source}: cell {cell.params}"
         cfg = from_dict(cls, cell_config(spec, cell), where)
         if spec.experiment == "learn":  # the world itself, made once per distinct one (a layout that is not there)
-            from . import learn
+            from .. import learn
             world = json.dumps([cfg.env, cfg.env_kwargs, cfg.discretizer, cfg.algorithm], sort_keys=True)
             if world not in worlds:
                 worlds.add(world)
@@ -295,7 +295,7 @@ def check_cells(spec: Spec, todo: list[Cell]) -> None:
 # -- one cell ------------------------------------------------------------------------------------
 def _learn_metrics(cfg, out: Path, probe_every: int) -> tuple[dict, list]:
     from learning import evaluate
-    from . import learn
+    from .. import learn
     algo = cfg.algorithm[0]
     probe_env, _ = learn.build(cfg, algo)
     first = [math.nan]
@@ -332,33 +332,33 @@ def _experiment_metrics(experiment: str, cfg, out: Path, probe_every: int) -> tu
     if experiment == "learn":
         return _learn_metrics(cfg, out, probe_every)
     if experiment == "estimate":
-        from . import estimate
+        from .. import estimate
         result, _, _ = estimate.run(cfg, out=out, stem="cell")
         several = {"scenario": len(cfg.scenarios), "filter": len(cfg.filters), "particles": len(cfg.particles)}
         return _flat(result.rows, [k for k, n in several.items() if n > 1],
                      {"rmse": "pos_rmse", "vel_rmse": "vel_rmse", "nees": "nees", "nis": "nis",
                       "loglik": "loglik"}), None
     if experiment == "localize":
-        from . import localize
+        from .. import localize
         _, rows, _ = localize.run(cfg, out=out, stem="cell")
         rows = [r for r in rows if not r.get("note")]
         return _flat(rows, ["method"] if len(rows) > 1 else [],
                      {"success": "success", "rmse": "rmse", "converge": "converge_median",
                       "heading_deg": "heading_deg"}), None
     if experiment == "control":
-        from . import control
+        from .. import control
         _, rows, _ = control.run(cfg, out=out, stem="cell")
         several = {"scenario": len(cfg.scenarios), "estimator": len(cfg.estimators)}
         return _flat(rows, [k for k, n in several.items() if n > 1],
                      {"cost": "cost", "ratio": "ratio", "rms_error": "rms_error", "saturated": "saturated",
                       "estimator_rmse": "estimator_rmse"}), None
     if experiment == "navigate":
-        from . import navigate
+        from .. import navigate
         _, rows, _ = navigate.run(cfg, out=out, stem="cell")
         return _flat(rows, ["policy"] if len(rows) > 1 else [],
                      {"success": "success", "steps_median": "steps_median", "return": "return",
                       "error": "error"}), None
-    from . import identify
+    from .. import identify
     post, comparison, _ = identify.run(cfg, out=out, stem="cell")
     s = post.summary()
     return {"damping": s["damping"]["mean"], "damping_error": abs(s["damping"]["mean"] - s["damping"]["true"]),
