@@ -263,3 +263,21 @@ def prefix_config(cfg: ControlConfig, rec) -> ControlConfig:
 
 #: entities of a partial recording that the shortened re-run cannot reproduce
 PARTIAL_IGNORE = ("/control/summary",)
+
+
+# -- sweep metrics -----------------------------------------------------------------------------
+#: a control sweep's metrics in table order: groups are ranked by the first, ties broken by the next
+#: (True: larger is better, False: smaller, None: not ranked)
+SWEEP_COLUMNS = (("cost", False), ("ratio", False), ("rms_error", False), ("saturated", False),
+                 ("estimator_rmse", False))
+
+
+def sweep_metrics(cfg: ControlConfig, out: Path, probe_every: int) -> tuple[dict, None]:
+    """One sweep cell: each estimator's cost per step and its ratio, RMS tracking error, saturation and
+    estimator RMSE, labelled by scenario and estimator where the cell runs more than one; no curve."""
+    from .sweep.metrics import flat_metrics
+    _, rows, _ = run(cfg, out=out, stem="cell")
+    several = {"scenario": len(cfg.scenarios), "estimator": len(cfg.estimators)}
+    return flat_metrics(rows, [k for k, n in several.items() if n > 1],
+                        {"cost": "cost", "ratio": "ratio", "rms_error": "rms_error", "saturated": "saturated",
+                         "estimator_rmse": "estimator_rmse"}), None

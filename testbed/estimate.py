@@ -111,3 +111,20 @@ def prefix_config(cfg: EstimateConfig, rec) -> EstimateConfig:
 
 #: entities of a partial estimate recording that the shortened re-run cannot reproduce
 PARTIAL_IGNORE = ("/estimation/summary",)
+
+
+# -- sweep metrics -----------------------------------------------------------------------------
+#: an estimate sweep's metrics in table order: groups are ranked by the first, ties broken by the next
+#: (True: larger is better, False: smaller, None: not ranked)
+SWEEP_COLUMNS = (("rmse", False), ("vel_rmse", False), ("nees", None), ("nis", None), ("loglik", True))
+
+
+def sweep_metrics(cfg: EstimateConfig, out: Path, probe_every: int) -> tuple[dict, None]:
+    """One sweep cell: each filter's position and velocity RMSE, NEES, NIS and log-likelihood,
+    labelled by scenario, filter and particle count where the cell runs more than one; no curve."""
+    from .sweep.metrics import flat_metrics
+    result, _, _ = run(cfg, out=out, stem="cell")
+    several = {"scenario": len(cfg.scenarios), "filter": len(cfg.filters), "particles": len(cfg.particles)}
+    return flat_metrics(result.rows, [k for k, n in several.items() if n > 1],
+                        {"rmse": "pos_rmse", "vel_rmse": "vel_rmse", "nees": "nees", "nis": "nis",
+                         "loglik": "loglik"}), None

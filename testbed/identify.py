@@ -105,3 +105,17 @@ def prefix_config(cfg: IdentifyConfig, rec) -> IdentifyConfig:
         done = len(rec.series("mcmc/damping")[0]) if "/mcmc/damping" in rec.entities else 0
     return dataclasses.replace(cfg, samples=max(int(done), 10)) if done else cfg
 
+
+# -- sweep metrics -----------------------------------------------------------------------------
+#: an identify sweep's metrics in table order: groups are ranked by the first, ties broken by the next
+#: (True: larger is better, False: smaller, None: not ranked)
+SWEEP_COLUMNS = (("damping_error", False), ("damping", None), ("sigma", None), ("tuned_rmse", False))
+
+
+def sweep_metrics(cfg: IdentifyConfig, out: Path, probe_every: int) -> tuple[dict, None]:
+    """One sweep cell: the posterior mean damping, its error and the noise sigma, and the RMSE of a
+    filter tuned to the posterior; no curve."""
+    post, comparison, _ = run(cfg, out=out, stem="cell")
+    s = post.summary()
+    return {"damping": s["damping"]["mean"], "damping_error": abs(s["damping"]["mean"] - s["damping"]["true"]),
+            "sigma": s["sigma"]["mean"], "tuned_rmse": comparison["posterior"]["pos_rmse"]}, None

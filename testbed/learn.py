@@ -324,3 +324,34 @@ def table(runs: list[LearnRun]) -> str:
                     f"{r.result.steps} | {e.mean_return:.2f} ± {e.ci95:.2f} | {100 * e.success_rate:.0f}% | "
                     f"{e.mean_length:.1f} |")
     return "\n".join(rows)
+
+
+# -- sweep metrics -----------------------------------------------------------------------------
+#: a learn sweep's metrics in table order: groups are ranked by the first, ties broken by the next
+#: (True: larger is better, False: smaller, None: not ranked)
+SWEEP_COLUMNS = (("success_rate", True), ("episodes_to_success", False), ("eval_return", True),
+                 ("final_return", True), ("mean_return", True), ("train_steps", False))
+
+
+def sweep_metrics(cfg: LearnConfig, out: Path, probe_every: int) -> tuple[dict, list]:
+    """One sweep cell (``cfg.algorithm[0]``): its returns, its greedy evaluation, and the first
+    episode after which a greedy probe (one every ``probe_every`` episodes) succeeds; and its
+    curve, the return of every episode."""
+    import math
+    algo = cfg.algorithm[0]
+    probe_env, _ = build(cfg, algo)
+    first = [math.nan]
+
+    def probe(ep, stats, agent):
+        if math.isnan(first[0]) and (ep + 1) % probe_every == 0:
+            e = evaluate(probe_env, agent, 1, seed=cfg.seed + 20_000 + ep, max_steps=cfg.max_steps)
+            if e.success_rate > 0:
+                first[0] = float(ep + 1)
+
+    trained = run_one(cfg, out=out, stem="cell", on_episode=probe)
+    probe_env.close()
+    r, e = trained.result.returns, trained.evaluation
+    tail = r[-max(1, len(r) // 10):]
+    return ({"final_return": float(tail.mean()), "mean_return": float(r.mean()), "eval_return": e.mean_return,
+             "success_rate": e.success_rate, "episodes_to_success": first[0],
+             "train_steps": int(trained.result.steps)}, r.tolist())

@@ -247,3 +247,20 @@ def prefix_config(cfg: LocalizeConfig, rec) -> LocalizeConfig:
     if done is None:
         done = sum(f"/localize/{s}/truth" in rec.entities for s in range(cfg.seed, cfg.seed + cfg.seeds))
     return replace(cfg, seeds=int(done)) if done else cfg
+
+
+# -- sweep metrics -----------------------------------------------------------------------------
+#: a localize sweep's metrics in table order: groups are ranked by the first, ties broken by the next
+#: (True: larger is better, False: smaller, None: not ranked)
+SWEEP_COLUMNS = (("success", True), ("rmse", False), ("converge", False), ("heading_deg", False))
+
+
+def sweep_metrics(cfg: LocalizeConfig, out: Path, probe_every: int) -> tuple[dict, None]:
+    """One sweep cell: each method's success rate, RMSE, median convergence and heading error,
+    labelled by method where the cell runs more than one; no curve."""
+    from .sweep.metrics import flat_metrics
+    _, rows, _ = run(cfg, out=out, stem="cell")
+    rows = [r for r in rows if not r.get("note")]
+    return flat_metrics(rows, ["method"] if len(rows) > 1 else [],
+                        {"success": "success", "rmse": "rmse", "converge": "converge_median",
+                         "heading_deg": "heading_deg"}), None

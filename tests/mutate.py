@@ -76,6 +76,13 @@ TESTS = {
     "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py"],
     "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py"],
     "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
+    "testbed/sweep/spec.py": ["tests/test_sweep.py"],
+    "testbed/sweep/grid.py": ["tests/test_sweep.py"],
+    "testbed/sweep/metrics.py": ["tests/test_sweep.py"],
+    "testbed/sweep/store.py": ["tests/test_sweep.py"],
+    "testbed/sweep/aggregate.py": ["tests/test_sweep.py"],
+    "testbed/sweep/summary.py": ["tests/test_sweep.py"],
+    "testbed/sweep/backends.py": ["tests/test_sweep.py"],
 }
 
 COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]

@@ -42,3 +42,15 @@ def test_every_model_file_is_installed_with_the_package():
         rel = path.relative_to(dirs[owner]).as_posix()
         assert any(fnmatch.fnmatch(rel, pat) for pat in data.get(owner, [])), \
             f"{path.relative_to(ROOT)} is not in package-data of {owner}"
+
+
+def test_every_package_folder_is_installed():
+    """A non-editable install copies only the packages [tool.setuptools] lists: a folder with an
+    ``__init__.py`` left out (a module made a package) imports from the source tree and fails for
+    every user of a wheel."""
+    import tomllib
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    dirs = cfg.get("package-dir", {})
+    listed = {ROOT / dirs.get(pkg, pkg.replace(".", "/")) for pkg in cfg["packages"]}
+    for init in sorted(p for top in (*ALLOWED, "models") for p in (ROOT / top).rglob("__init__.py")):
+        assert init.parent in listed, f"{init.parent.relative_to(ROOT)} is not in [tool.setuptools] packages"

@@ -154,14 +154,14 @@ def test_a_failing_cell_is_a_row_and_the_sweep_goes_on(tmp_path, monkeypatch):
             raise RuntimeError("the world fell over\nsecond line")
         return real(experiment, cfg, out, probe_every)
 
-    monkeypatch.setattr(sweep, "_experiment_metrics", flaky)
+    monkeypatch.setattr(sweep.metrics, "_experiment_metrics", flaky)
     spec = sweep.load_spec(_spec(tmp_path))
     res = sweep.sweep(spec, tmp_path / "out", backend="serial")
     bad = [r for r in res["rows"] if r["status"] == "failed"]
     assert res["failed"] == 3 and len(bad) == 3 and res["cells"] == 12
     assert all(r["error"] == "RuntimeError: the world fell over" for r in bad)
     assert any(g["failed"] == 3 for g in res["groups"])
-    monkeypatch.setattr(sweep, "_experiment_metrics", real)
+    monkeypatch.setattr(sweep.metrics, "_experiment_metrics", real)
     retry = sweep.sweep(spec, tmp_path / "out", backend="serial", retry_failed=True)
     assert retry["ran"] == 3 and retry["failed"] == 0
 
@@ -175,7 +175,7 @@ def test_failed_cells_exit_1_whatever_their_number(tmp_path, monkeypatch, capsys
             raise RuntimeError("the world fell over")
         return real(experiment, cfg, out, probe_every)
 
-    monkeypatch.setattr(sweep, "_experiment_metrics", flaky)
+    monkeypatch.setattr(sweep.metrics, "_experiment_metrics", flaky)
     text = SPEC.replace("seeds = 3", "seeds = 2").replace('algorithm = ["q-learning", "sarsa"]', "")
     code = main(["sweep", str(_spec(tmp_path, text)), "--out", str(tmp_path / "out"), "--backend", "serial", "--quiet"])
     out = capsys.readouterr().out
@@ -237,7 +237,7 @@ def test_a_table_keeps_its_columns_when_the_first_group_failed(tmp_path, monkeyp
         if cfg.alpha == 0.1:
             raise RuntimeError("no")
         return real(experiment, cfg, out, probe_every)
-    monkeypatch.setattr(sweep, "_experiment_metrics", flaky)
+    monkeypatch.setattr(sweep.metrics, "_experiment_metrics", flaky)
     text = SPEC.replace("seeds = 3", "seeds = 1").replace('algorithm = ["q-learning", "sarsa"]', "")
     res = sweep.sweep(sweep.load_spec(_spec(tmp_path, text)), tmp_path / "out", backend="serial")
     header = res["table"].splitlines()[0]
