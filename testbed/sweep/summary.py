@@ -32,7 +32,9 @@ def log_summary(path: Path, spec: Spec, gs: list[dict], metadata: dict) -> Path:
     import rerun as rr
 
     from sim.recording import Recorder
-    with Recorder(path, metadata={"kind": "sweep", "experiment": spec.experiment, **metadata}) as recorder:
+    from ..blueprints import blueprint
+    with Recorder(path, metadata={"kind": "sweep", "experiment": spec.experiment, **metadata},
+                  blueprint=blueprint("sweep", groups=len(gs))) as recorder:
         for i, g in enumerate(gs):
             base = f"{SWEEP}/g{i}"
             recorder.static(f"{base}/label", rr.TextDocument(group_label(g["params"])))
