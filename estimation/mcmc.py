@@ -57,7 +57,7 @@ def target_acceptance(d: int) -> float:
     """Efficient random-walk acceptance: 0.44 in 1-D falling to 0.234 in high dimension."""
     if d < 1:
         raise ValueError(f"d (the dimension) must be >= 1, got {d}")
-    return 0.44 if d == 1 else 0.234 + (0.44 - 0.234) / d
+    return 0.234 + (0.44 - 0.234) / d  # exactly 0.44 at d = 1 in floating point too
 
 
 def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_samples: int, *,
@@ -117,7 +117,7 @@ def metropolis_hastings(log_density: Callable[[np.ndarray], float], x0, n_sample
             x, lp = y, lp_y
         if i < burn_in:
             if adapt and proposal is None:
-                log_s += (min(1.0, math.exp(min(log_alpha, 0.0))) - target) / (i + 1) ** 0.6
+                log_s += (math.exp(min(log_alpha, 0.0)) - target) / (i + 1) ** 0.6  # min: α ≤ 1, and no overflow
         else:
             k = i - burn_in
             out[k], lps[k] = x, lp
@@ -158,7 +158,8 @@ def _chain(chain) -> np.ndarray:
 
 def autocorrelation(chain: np.ndarray) -> np.ndarray:
     """Normalised autocorrelation of a 1-D chain at every lag (via FFT)."""
-    x = _chain(chain) - np.mean(chain)
+    x = _chain(chain)
+    x = x - x.mean()  # the mean of the float64 copy: a float32 chain's own mean is rounded to float32
     n = x.size
     f = np.fft.rfft(x, n=2 * n)
     acf = np.fft.irfft(f * np.conj(f))[:n]

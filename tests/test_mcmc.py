@@ -6,6 +6,8 @@ worked out, and the ESS of an AR(1) chain against (1 − φ)/(1 + φ)."""
 
 import dataclasses
 import math
+import re
+import threading
 
 import gymnasium as gym
 import numpy as np
@@ -287,12 +289,28 @@ def test_mh_bad_log_density_names_the_iteration_and_the_point():
         metropolis_hastings(logp, [0.0], 3, seed=Draws([[-1.0], [2.0]], [0.99]))
 
 
-def test_mh_progress_bar(capsys):
+def test_mh_progress_bar(capsys, monkeypatch):
     metropolis_hastings(std_normal, [0.0], 50, burn_in=10, seed=0)
     assert capsys.readouterr().err == ""
-    metropolis_hastings(std_normal, [0.0], 50, burn_in=10, seed=0, progress=True)
+    # tqdm's clock made the chain's: 0.1 s a density call, so the redraws are the same on any machine
+    # (and no monitor thread, which reads the real clock); a lock of its own, as tqdm's class-wide one
+    # can be left held in a process forked from one that drew a bar (mutmut's workers hung on it)
+    calls = []
+
+    def logp(x):
+        calls.append(None)
+        return std_normal(x)
+
+    monkeypatch.setattr("tqdm.std.time", lambda: 0.1 * len(calls))
+    monkeypatch.setattr("tqdm.std.tqdm.monitor_interval", 0)
+    monkeypatch.setattr("tqdm.std.tqdm._lock", threading.RLock(), raising=False)
+    metropolis_hastings(logp, [0.0], 50, burn_in=10, seed=0, progress=True)
     err = capsys.readouterr().err
-    assert "sample" in err and "/60" in err and not err.endswith("\n")  # of burn-in + kept; cleared at the end
+    assert "?sample/s]" in err and not err.endswith("\n")  # counted in samples; cleared at the end
+    drawn = [int(n) for n in re.findall(r"(\d+)/60 ", err)]  # of burn-in + kept, one a step
+    assert drawn[0] == 0 and drawn[-1] == 60
+    gaps = np.diff(drawn)
+    assert np.all((gaps >= 5) & (gaps <= 6)), drawn  # redrawn every half second, not more often
     with pytest.raises(ValueError):
         metropolis_hastings(lambda x: math.nan if x[0] != 0 else 0.0, [0.0], 5, seed=0, progress=True)
     assert not capsys.readouterr().err.endswith("\n")  # and when the chain stops on a bad density
@@ -324,8 +342,9 @@ def test_result_mean_and_interval_by_hand():
     assert res.mean.tolist() == [5.0, -5.0]
     np.testing.assert_allclose(res.interval(0.8), [[1.0, 9.0], [-9.0, -1.0]])  # the 10% and 90% quantiles
     np.testing.assert_allclose(res.interval(), [[0.25, 9.75], [-9.75, -0.25]])
-    for bad in (np.zeros(3), np.zeros((0, 2))):
-        with pytest.raises(ValueError, match=r"^samples must be an \(n_samples, d\) array with n_samples >= 1"):
+    for bad, shape in ((np.zeros(3), r"\(3,\)"), (np.zeros((0, 2)), r"\(0, 2\)")):
+        with pytest.raises(ValueError, match=r"^samples must be an \(n_samples, d\) array with n_samples >= 1, "
+                                             rf"got shape {shape}$"):
             MCMCResult(bad, 0.5)
 
 
@@ -419,3 +438,35 @@ def test_ess_geyer_keeps_a_zero_pair_and_sums_to_the_end():
 def test_split_rhat_of_stuck_chains_is_nan_not_inf():
     # constant chains at different values: B > 0 but W = 0, and R̂ = sqrt(var+/W) is undefined
     assert math.isnan(split_rhat([[1.0] * 4, [2.0] * 4]))
+
+
+def test_mh_adaptation_counts_an_uphill_move_as_acceptance_one():
+    # from 2 the proposal 1 has log α = −0.5 + 2 = 1.5 > 0: α is 1, not e^1.5, so log s = 1 − 0.44
+    res = metropolis_hastings(std_normal, [2.0], 1, burn_in=1, adapt=True, proposal_scale=1.0,
+                              seed=Draws([[-1.0], [0.0]], [0.5, 0.5]))
+    assert res.scale == pytest.approx(math.exp(1.0 - 0.44)) and res.samples.tolist() == [[1.0]]
+
+
+def test_mh_takes_a_float32_scale_and_integer_proposals_in_double():
+    # a float32 scale times the adapted multiplier would stay float32 (numpy 2 keeps the array's precision)
+    runs = [metropolis_hastings(std_normal, [0.0], 5, burn_in=5, adapt=True, proposal_scale=s, seed=1)
+            for s in (np.float32(0.3), float(np.float32(0.3)))]
+    assert runs[0].scale == runs[1].scale and np.array_equal(runs[0].samples, runs[1].samples)
+    seen = []
+
+    def logp(x):
+        seen.append(x.dtype)
+        return std_normal(x)
+
+    # a walk on the integers: the density still sees points of R^d
+    res = metropolis_hastings(logp, [0.0], 3, proposal=(lambda x, rng: [int(x[0]) + 1], lambda to, frm: 0.0),
+                              seed=Draws([], [0.0, 0.0, 0.0]))
+    assert res.samples[:, 0].tolist() == [1.0, 2.0, 3.0] and set(seen) == {np.dtype(np.float64)}
+
+
+def test_diagnostics_of_a_float32_chain_are_those_of_its_float64_copy():
+    c32 = np.array([0.1, 0.7, 0.2, 0.9, 0.4, 0.3, 0.8, 0.6], dtype=np.float32)
+    c64 = c32.astype(np.float64)
+    np.testing.assert_array_equal(autocorrelation(c32), autocorrelation(c64))  # centred on the double mean
+    assert effective_sample_size(c32) == effective_sample_size(c64)
+    assert split_rhat(c32.reshape(2, 4)) == split_rhat(c64.reshape(2, 4))
