@@ -231,3 +231,116 @@ def test_localisation_bad_flip():
     from sim.layouts import load_layout
     with pytest.raises(ValueError, match=r"flip must be in \[0, 0.5\)"):
         sensor_matrix(load_layout("grid3x3"), 0.7)
+
+
+# -- mutation triage: the numpy fallbacks, the checks' messages, the edges of sample and Baum-Welch ----
+def test_the_numpy_fallback_matches_brute_force_including_its_underflow_redo(monkeypatch):
+    from estimation import hmm
+    pi, A, B = random_hmm(3, 2, 4, T=10)  # T − 2 = 8: the backward blocks end exactly at t = 0
+    obs = np.array([0, 1, 1, 0, 1, 0, 0, 1, 1, 0])
+    # symbol 0 near 1e-45 in every state: eight steps of it underflow a block, which is redone step by step
+    tiny = B.copy()
+    tiny[:, 0] = [1e-45, 3e-45, 2e-45]
+    tiny[:, 1] = 1 - tiny[:, 0]
+    cases = [(B, obs), (tiny, np.zeros(10, dtype=int))]
+    compiled = [(forward(pi, A, b, o), backward(A, b, o), forward_backward(pi, A, b, o, pairwise=True),
+                 viterbi(pi, A, b, o)) for b, o in cases]
+    monkeypatch.setattr(hmm, "numba", None)
+    for (b, o), ((alpha, ll), beta, (gamma, xi, ll2), (path, lp)) in zip(cases, compiled):
+        a2, l2 = forward(pi, A, b, o)
+        np.testing.assert_allclose(a2, alpha, rtol=1e-12)
+        assert l2 == pytest.approx(ll, rel=1e-12)
+        np.testing.assert_allclose(backward(A, b, o), beta, rtol=1e-12)
+        g2, x2, _ = forward_backward(pi, A, b, o, pairwise=True)
+        np.testing.assert_allclose(g2, gamma, rtol=1e-12)
+        np.testing.assert_allclose(x2, xi, rtol=1e-12)
+        p2, lp2 = viterbi(pi, A, b, o)
+        assert p2.dtype == np.intp and np.array_equal(p2, path) and lp2 == lp
+    total, gamma_bf, _, _ = brute_force(pi, A, B, obs)
+    np.testing.assert_allclose(forward_backward(pi, A, B, obs)[0], gamma_bf, atol=1e-12)
+    with pytest.raises(ValueError, match=r"obs\[0\] has probability 0$"):
+        forward([1.0, 0.0], np.eye(2), np.eye(2), [1, 0])
+
+
+def test_pairwise_posteriors_of_a_time_varying_chain_against_brute_force():
+    pi, A, B = random_hmm(2, 3, 8, T=4)
+    obs = np.array([2, 0, 1, 1])
+    joint = {}
+    for path in itertools.product(range(2), repeat=4):
+        p = pi[path[0]] * B[path[0], obs[0]]
+        for t in range(1, 4):
+            p *= A[t - 1, path[t - 1], path[t]] * B[path[t], obs[t]]
+        joint[path] = p
+    total = sum(joint.values())
+    xi_bf = np.zeros((2, 2))
+    for path, p in joint.items():
+        for t in range(3):
+            xi_bf[path[t], path[t + 1]] += p / total
+    np.testing.assert_allclose(forward_backward(pi, A, B, obs, pairwise=True)[1], xi_bf, atol=1e-12)
+
+
+def test_check_hmm_messages_and_the_edges_it_accepts():
+    eye = np.eye(2)
+    cases = [(([[0.5, 0.5]], eye, eye, [0]), r"^pi must be a \(K,\) vector, got shape \(1, 2\)$"),
+             (([], eye, eye, [0]), r"^pi must be a \(K,\) vector, got shape \(0,\)$"),
+             (([0.5, 0.5], eye, [[0.5, 0.6], [0.5, 0.5]], [0]), r"^B: row 0 sums to 1.1, not 1$"),
+             (([0.5, 0.5], eye, eye, []), r"^obs must be a non-empty 1-D sequence of symbols, got shape \(0,\)$"),
+             (([0.5, 0.5], eye, eye, [[0]]), r"^obs must be a non-empty 1-D sequence of symbols, got shape \(1, 1\)$"),
+             (([0.5, 0.5], np.stack([eye] * 3), eye, [0, 1, 0]), r"^time-varying A must have T-1 = 2 matrices, got 3$")]
+    for args, match in cases:
+        with pytest.raises(ValueError, match=match):
+            check_hmm(*args)
+    pi, A, B, obs = check_hmm([1, 0], [[1, 0], [0, 1]], [[1], [1]], [0.0, 0.0])  # one symbol; whole floats
+    assert pi.dtype == A.dtype == B.dtype == np.float64 and obs.tolist() == [0, 0] and obs.dtype == np.intp
+    assert forward(pi, A, B, [0, 0])[1] == 0.0
+
+
+def test_sample_uses_its_seed_and_a_time_varying_chain_in_order():
+    pi, A, B = random_hmm(3, 4, 9)
+    s1, s2, s3 = (sample(pi, A, B, 30, seed) for seed in (5, 5, 6))
+    assert np.array_equal(s1[0], s2[0]) and np.array_equal(s1[1], s2[1]) and not np.array_equal(s1[0], s3[0])
+    swap, stay = [[0.0, 1.0], [1.0, 0.0]], [[1.0, 0.0], [0.0, 1.0]]
+    states, _ = sample([1.0, 0.0], np.array([swap, stay, swap, swap]), np.eye(2), 5, 0)
+    assert states.tolist() == [0, 1, 1, 0, 1]  # each step taken from the state before it
+    with pytest.raises(ValueError, match=r"^time-varying A must have T-1 = 4 matrices, got 3$"):
+        sample([1.0, 0.0], np.array([swap, stay, swap]), np.eye(2), 5, 0)
+
+
+def test_baum_welch_arguments_and_init():
+    pi = np.array([0.6, 0.4])
+    A = np.array([[0.7, 0.3], [0.2, 0.8]])
+    B = np.array([[0.5, 0.3, 0.2], [0.1, 0.3, 0.6]])
+    seqs = [np.array([0, 2, 1, 2, 2, 0]), np.array([2, 2, 1])]
+    fit = baum_welch(seqs, 2, 3, n_iter=1, init=(pi, A, B))
+    assert fit.loglik == [pytest.approx(sum(forward(pi, A, B, s)[1] for s in seqs))] and not fit.converged
+    one = baum_welch(seqs[0], 2, 3, n_iter=3, seed=1)  # a single sequence as one array
+    many = baum_welch([seqs[0]], 2, 3, n_iter=3, seed=1)
+    assert one.loglik == many.loglik and np.array_equal(one.A, many.A)
+    assert np.array_equal(baum_welch([[0, 0, 0]], 1, 1, n_iter=2).B, [[1.0]])  # one symbol is a model
+    for kwargs, match in [(dict(n_states=0, n_symbols=3), r"^n_states and n_symbols must be >= 1, got 0 and 3$"),
+                          (dict(n_states=2, n_symbols=3, init=(pi, A, B[:, :2] / B[:, :2].sum(1, keepdims=True))),
+                           r"^init must be for 2 states and 3 symbols$"),
+                          (dict(n_states=2, n_symbols=3, n_iter=0), r"^n_iter must be >= 1, got 0$")]:
+        with pytest.raises(ValueError, match=match):
+            baum_welch(seqs, **kwargs)
+    with pytest.raises(ValueError, match=r"^sequences\[1\]: obs\[2\] = 3 is not a symbol in 0..2$"):
+        baum_welch([seqs[0], [0, 1, 3]], 2, 3, init=(pi, A, B))
+
+
+def test_baum_welch_updates_a_rarely_visited_state_and_keeps_an_unvisited_one():
+    import warnings
+    B = np.array([[0.5, 0.3, 0.2], [0.1, 0.3, 0.6]])
+    # state 1 is rare (its expected counts are below 1): it is re-estimated all the same
+    pi, A = np.array([0.9, 0.1]), np.array([[0.9, 0.1], [0.5, 0.5]])
+    obs = np.array([0, 1, 0])
+    gamma, xi, _ = forward_backward(pi, A, B, obs, pairwise=True)
+    assert 0 < xi[1].sum() < 1 and 0 < gamma[:, 1].sum() < 1
+    fit = baum_welch([obs], 2, 3, n_iter=1, init=(pi, A, B))
+    B_new = np.stack([gamma[obs == o].sum(axis=0) for o in range(3)], axis=1)
+    np.testing.assert_allclose(fit.A, xi / xi.sum(axis=1, keepdims=True), rtol=1e-12)
+    np.testing.assert_allclose(fit.B, B_new / B_new.sum(axis=1, keepdims=True), rtol=1e-12)
+    # state 1 is never reached: its rows stay as they were, without a 0/0 on the way
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fit = baum_welch([obs], 2, 3, n_iter=2, init=([1.0, 0.0], np.eye(2), B))
+    assert fit.A.tolist() == [[1.0, 0.0], [0.0, 1.0]] and fit.B[1].tolist() == B[1].tolist()
