@@ -344,3 +344,110 @@ def test_baum_welch_updates_a_rarely_visited_state_and_keeps_an_unvisited_one():
         warnings.simplefilter("error")
         fit = baum_welch([obs], 2, 3, n_iter=2, init=([1.0, 0.0], np.eye(2), B))
     assert fit.A.tolist() == [[1.0, 0.0], [0.0, 1.0]] and fit.B[1].tolist() == B[1].tolist()
+
+
+def test_impossible_observations_are_named_by_both_implementations(monkeypatch):
+    from estimation import hmm
+    pi, A, B = np.array([1.0, 0.0]), np.eye(2), np.eye(2)
+    pre = r"^obs is impossible under the model \(P\(obs\) = 0\): "
+    for numba in (hmm.numba, None):
+        monkeypatch.setattr(hmm, "numba", numba)
+        with pytest.raises(ValueError, match=pre + r"obs\[0\] has probability 0$"):
+            forward(pi, A, B, [1, 0])
+        with pytest.raises(ValueError, match=pre + r"obs\[2\] cannot follow obs\[:2\]$"):
+            forward(pi, A, B, [0, 0, 1, 0])
+        with pytest.raises(ValueError, match=pre + r"obs\[1:\] cannot follow any state at step 0$"):
+            backward(A, [[1.0, 0.0], [1.0, 0.0]], [0, 1])
+        with pytest.raises(ValueError, match=pre + r"obs\[2:\] cannot follow any state at step 1$"):
+            backward(A, [[1.0, 0.0], [1.0, 0.0]], [0, 0, 1])
+
+
+def test_the_numpy_underflow_redo_with_a_constant_chain(monkeypatch):
+    from estimation import hmm
+    pi, A, B = random_hmm(3, 2, 4)
+    B[:, 0] = [1e-45, 3e-45, 2e-45]
+    B[:, 1] = 1 - B[:, 0]
+    obs = np.zeros(12, dtype=int)
+    (alpha, ll), beta = forward(pi, A, B, obs), backward(A, B, obs)
+    monkeypatch.setattr(hmm, "numba", None)
+    a2, l2 = forward(pi, A, B, obs)
+    np.testing.assert_allclose(a2, alpha, rtol=1e-12)
+    assert l2 == pytest.approx(ll, rel=1e-12)
+    np.testing.assert_allclose(backward(A, B, obs), beta, rtol=1e-12)
+
+
+def test_more_messages_and_edges():
+    import warnings
+    eye = np.eye(2)
+    A3 = np.stack([eye, [[0.5, 0.4], [0.5, 0.5]]])
+    with pytest.raises(ValueError, match=r"^A: row \(1, 0\) sums to 0.9, not 1$"):
+        check_hmm([0.5, 0.5], A3, eye, [0, 1, 0])
+    with pytest.raises(ValueError, match=r"^obs\[1\] = 2 is not a symbol in 0..1$"):
+        check_hmm([0.5, 0.5], eye, eye, [0.0, 2.0])  # a whole float is named as the symbol it is
+    for B, shape in (([0.5, 0.5], r"\(2,\)"), (np.zeros((0, 2)), r"\(0, 2\)")):
+        with pytest.raises(ValueError, match=rf"^B must be a \(K, M\) matrix with K >= 1, got shape {shape}$"):
+            backward(eye, B, [0])
+    assert backward([[1.0]], [[1.0]], [0, 0]).tolist() == [[1.0], [1.0]]  # one state
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # log 0 is -inf without a warning
+        path, lp = viterbi([1.0, 0.0], eye, eye, [0, 0])
+    assert path.tolist() == [0, 0] and lp == 0.0
+    with pytest.raises(ValueError, match=r"^sequences must hold at least one sequence$"):
+        baum_welch([], 2, 2)
+
+
+def test_sample_by_given_uniforms_at_the_boundaries():
+    from fakes import Uniforms
+    tenth = np.full(10, 0.1)  # its cumsum ends at 0.9999999999999999, below a uniform of 1 − 2^-53
+    top = 1 - 2.0 ** -53
+    # a uniform on a cumulative boundary falls in the next state or symbol
+    states, obs = sample([0.5, 0.5], [[0.5, 0.5], [0.5, 0.5]], [[0.5, 0.5], [0.5, 0.5]], 2,
+                         Uniforms(np.array([0.5, 0.25]), np.array([0.5, 0.5])))
+    assert states.tolist() == [1, 0] and obs.tolist() == [1, 1]
+    states, _ = sample([0.5, 0.5], [[0.5, 0.5], [0.5, 0.5]], np.eye(2), 2, Uniforms(np.array([0.25, 0.5]), np.zeros(2)))
+    assert states.tolist() == [0, 1]
+    # past the last cumulative sum, the last state or symbol
+    states, obs = sample(tenth, np.tile(tenth, (10, 1)), np.tile(tenth, (10, 1)), 2,
+                         Uniforms(np.array([top, top]), np.array([top, 0.0])))
+    assert states.tolist() == [9, 9] and obs.tolist() == [9, 0]
+    states, _ = sample([0.5, 0.5], np.eye(2), np.eye(2), 1, Uniforms(np.array([0.75]), np.array([0.0])))
+    assert states.tolist() == [1]  # one step is a sample
+    with pytest.raises(ValueError, match=r"^T must be >= 1, got 0$"):
+        sample([0.5, 0.5], np.eye(2), np.eye(2), 0, 0)
+
+
+def test_baum_welch_sums_its_counts_over_every_sequence():
+    pi = np.array([0.6, 0.4])
+    A = np.array([[0.7, 0.3], [0.2, 0.8]])
+    B = np.array([[0.5, 0.3, 0.2], [0.1, 0.3, 0.6]])
+    seqs = [np.array([0, 2, 1, 2, 2, 0]), np.array([2, 2, 1])]
+    post = [forward_backward(pi, A, B, s, pairwise=True) for s in seqs]
+    fit = baum_welch(seqs, 2, 3, n_iter=1, init=(pi, A, B))
+    p0 = post[0][0][0] + post[1][0][0]
+    xi = post[0][1] + post[1][1]
+    np.testing.assert_allclose(fit.pi, p0 / p0.sum(), rtol=1e-12)
+    np.testing.assert_allclose(fit.A, xi / xi.sum(axis=1, keepdims=True), rtol=1e-12)
+    slow = baum_welch(seqs, 2, 3, tol=-math.inf, seed=0)  # never converges: the default is 100 iterations
+    assert len(slow.loglik) == 100 and not slow.converged
+
+
+def test_baum_welch_stops_below_tol_not_at_it():
+    pi, A, B = random_hmm(2, 3, 1)
+    seqs = [sample(pi, A, B, 200, 4)[1]]
+    fit = baum_welch(seqs, 2, 3, seed=0)  # the default tol is 1e-6: it converges after 92 iterations
+    gains = np.diff(fit.loglik)
+    assert fit.converged and gains[-1] < 1e-6 <= gains[-2]
+    # one state, one symbol: every iteration gains exactly 0, which is not below a tol of 0
+    flat = baum_welch([[0, 0]], 1, 1, n_iter=3, tol=0.0)
+    assert flat.loglik == [0.0, 0.0, 0.0] and not flat.converged
+
+
+def test_the_compiled_recursions_are_the_ones_used():
+    from estimation import hmm
+    rng, M, T, pi, A, B = _random_case(2, 12, 400)
+    obs = rng.integers(M, size=T)
+    Bo = hmm._emissions(B, obs)
+    alpha, ll = forward(pi, A, B, obs)
+    a2, l2 = hmm._forward_rows_compiled(pi, A, Bo)
+    assert np.array_equal(alpha, a2) and ll == l2
+    assert np.array_equal(backward(A, B, obs), hmm._backward_rows_compiled(A, Bo))
