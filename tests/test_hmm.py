@@ -316,7 +316,7 @@ def test_baum_welch_arguments_and_init():
     one = baum_welch(seqs[0], 2, 3, n_iter=3, seed=1)  # a single sequence as one array
     many = baum_welch([seqs[0]], 2, 3, n_iter=3, seed=1)
     assert one.loglik == many.loglik and np.array_equal(one.A, many.A)
-    assert np.array_equal(baum_welch([[0, 0, 0]], 1, 1, n_iter=2).B, [[1.0]])  # one symbol is a model
+    assert np.array_equal(baum_welch([[0, 0, 0]], 1, 1, n_iter=2, seed=0).B, [[1.0]])  # one symbol is a model
     for kwargs, match in [(dict(n_states=0, n_symbols=3), r"^n_states and n_symbols must be >= 1, got 0 and 3$"),
                           (dict(n_states=2, n_symbols=3, init=(pi, A, B[:, :2] / B[:, :2].sum(1, keepdims=True))),
                            r"^init must be for 2 states and 3 symbols$"),
@@ -438,7 +438,7 @@ def test_baum_welch_stops_below_tol_not_at_it():
     gains = np.diff(fit.loglik)
     assert fit.converged and gains[-1] < 1e-6 <= gains[-2]
     # one state, one symbol: every iteration gains exactly 0, which is not below a tol of 0
-    flat = baum_welch([[0, 0]], 1, 1, n_iter=3, tol=0.0)
+    flat = baum_welch([[0, 0]], 1, 1, n_iter=3, tol=0.0, init=([1.0], [[1.0]], [[1.0]]))
     assert flat.loglik == [0.0, 0.0, 0.0] and not flat.converged
 
 
