@@ -158,7 +158,7 @@ def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int =
         if on_step is not None:
             on_step(k, f)
     e = xs - run.truth
-    nees = np.einsum("ti,tij,tj->t", e, np.linalg.inv(Ps), e)
+    nees = nees_steps(e, Ps)
     trace = FilterTrace(problem.scenario.name, f.name, n_particles if name in PARTICLE_FILTERS else None, run.seed,
                         xs, Ps, nees, nis, ll, spent, float(np.sqrt(np.mean(e[:, 0] ** 2))),
                         float(np.sqrt(np.mean(e[:, 1] ** 2))), clouds.clouds if clouds is not None else [])
@@ -167,6 +167,20 @@ def run_filter(name: str, problem: CartProblem, run: CartRun, n_particles: int =
         if trace.smoothed is not None:
             trace.smoothed_rmse = float(np.sqrt(np.mean((trace.smoothed[:, 0] - run.truth[:, 0]) ** 2)))
     return trace
+
+
+def nees_steps(e: np.ndarray, Ps: np.ndarray) -> np.ndarray:
+    """NEES per step, e_tᵀ P_t⁻¹ e_t, for errors (T, d) and covariances (T, d, d). A step whose P is
+    not positive definite in floating point (a small particle cloud resampled onto one or two
+    points) gives inf: the filter claimed a certainty it did not have. Its inverse would give
+    rounding, of any size and sign (−2e17 on a 20-particle cloud), and the comparison would
+    average it in, or crash on an exactly singular P."""
+    singular = np.linalg.eigvalsh(Ps)[:, 0] <= 0.0
+    safe = np.where(singular[:, None, None], np.eye(Ps.shape[-1]), Ps)
+    with np.errstate(all="ignore"):
+        out = np.einsum("ti,tij,tj->t", e, np.linalg.inv(safe), e)
+    out[singular | ~(out >= 0.0)] = math.inf  # a negative quadratic form is rounding on a near-singular P
+    return out
 
 
 def chi2_band(dof_per_run: int, runs: int) -> tuple[float, float]:

@@ -268,3 +268,18 @@ def test_sensor_noise_defaults_to_the_mjcf_noise_attribute():
     assert make_sensor("gaussian", model, sigma=0.2).sigma == 0.2
     beacon = make_sensor("beacon", model)
     assert (beacon.bx, beacon.by, beacon.sigma) == (0.2, 0.3, 0.05)
+
+
+def test_nees_by_hand_and_on_a_collapsed_cloud():
+    from estimation.compare import nees_steps
+    e = np.array([[1.0, 1.0], [1.0, 0.0], [0.0, 0.0]])
+    P = np.array([np.diag([2.0, 0.5]), [[2.0, 1.0], [1.0, 1.0]], np.eye(2)])
+    # 1/2 + 1/0.5; the inverse of [[2, 1], [1, 1]] is [[1, -1], [-1, 2]]: e P⁻¹ e = 1; a zero error: 0
+    assert nees_steps(e, P).tolist() == pytest.approx([2.5, 1.0, 0.0])
+    P[1] = 0.0  # every particle on one point: the filter claims certainty
+    out = nees_steps(e, P)
+    assert out[1] == np.inf and out[[0, 2]].tolist() == pytest.approx([2.5, 0.0])
+    # numerically singular: an inverse would give rounding of either sign; never a negative NEES
+    P[1] = [[1.0, 1.0], [1.0, 1.0 + 1e-16]]
+    e[1] = [1.0, -1.0]
+    assert nees_steps(e, P)[1] == np.inf

@@ -88,7 +88,8 @@ def _cut_after(seconds: float):
         signal.raise_signal(signal.SIGINT)
     old_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     old = signal.signal(signal.SIGALRM, fire)
-    signal.setitimer(signal.ITIMER_REAL, seconds)
+    # then every 0.5 s: a KeyboardInterrupt raised inside a gc callback is reported and dropped
+    signal.setitimer(signal.ITIMER_REAL, seconds, 0.5)
     try:
         yield
     finally:
