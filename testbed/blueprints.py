@@ -199,3 +199,21 @@ def blueprint(kind: str, *, seed: int = 0, scenario: str | None = None, filters=
     else:  # what the viewer makes of it, and the run's metadata
         return rrb.Blueprint(auto_layout=True, auto_views=True, collapse_panels=True)
     return rrb.Blueprint(*parts, auto_layout=False, auto_views=False, collapse_panels=True)
+
+
+def of_config(kind: str, cfg) -> rrb.Blueprint:
+    """The layout of a run of ``kind`` with config ``cfg``: what it shows first is the run's own
+    first seed and first scenario, and its views are named by the filters' labels as recorded."""
+    if kind == "estimate":
+        from estimation.compare import PARTICLE_FILTERS, applicable
+        from estimation.record import filter_label
+        first = cfg.scenarios[0]
+        labels = [filter_label(f.upper(), n) for f in cfg.filters if applicable(f, first)
+                  for n in (cfg.particles if f in PARTICLE_FILTERS else [None])]
+        return blueprint(kind, seed=cfg.seed, scenario=first, filters=labels)
+    if kind == "control":
+        return blueprint(kind, seed=cfg.seed, scenario=cfg.scenarios[0],
+                         filters=[e.replace(":", "-") for e in cfg.estimators])
+    if kind in ("navigate", "localize"):
+        return blueprint(kind, seed=cfg.seed)
+    return blueprint(kind)

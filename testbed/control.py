@@ -27,7 +27,7 @@ from estimation.control import Tracker
 from estimation.record import log_control_rows, log_control_run
 from sim.recording import Recorder, claim_path
 
-from .blueprints import blueprint
+from .blueprints import of_config
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
 from .reports import log_report
@@ -219,7 +219,7 @@ def run(cfg: ControlConfig, *, out: Path, stem: str, progress: bool = False, met
         write_rows(rows, rrd.with_suffix(".json"))
 
     total = len(cfg.scenarios) * len(seeds)
-    with Recorder(rrd, metadata=meta, blueprint=blueprint("control")) as recorder, \
+    with Recorder(rrd, metadata=meta, blueprint=of_config("control", cfg)) as recorder, \
             tqdm(total=total, unit="seed", leave=False, disable=not progress) as bar:
         try:
             for sc, problem in problems.items():

@@ -16,7 +16,7 @@ from estimation.record import log_compared_run, log_comparison_rows
 from estimation.resampling import SCHEMES
 from sim.recording import Recorder, claim_path
 
-from .blueprints import blueprint
+from .blueprints import of_config
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
 from .reports import log_report
@@ -75,7 +75,7 @@ def run(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool = False,
         log_report(recorder, markdown_table(result.rows))
         return result.write(rrd.with_suffix("." + cfg.format))
 
-    with Recorder(rrd, metadata=meta, blueprint=blueprint("estimate")) as recorder:
+    with Recorder(rrd, metadata=meta, blueprint=of_config("estimate", cfg)) as recorder:
         try:
             result = compare(cfg.scenarios, cfg.filters, particles=cfg.particles,
                              seeds=range(cfg.seed, cfg.seed + cfg.seeds), steps=cfg.steps,

@@ -40,13 +40,18 @@ RUNS = {
 MARGIN = 1.0
 
 
-def _empty_twin(kind: str, path) -> None:
-    """A recording of ``kind``'s blueprint with nothing its views ask for: each view's empty look."""
+def _empty_twin(kind: str, path, rrd) -> None:
+    """A recording with the blueprint of ``rrd`` (a run of ``kind``) and nothing its views ask
+    for: each view's empty look."""
     import rerun as rr
 
-    from testbed.blueprints import blueprint
+    from sim.recording import read_recording
+    from testbed.blueprints import of_config
+    from testbed.config import from_dict
+    from testbed.experiments import EXPERIMENTS
+    cfg = from_dict(EXPERIMENTS[kind][0], read_recording(rrd).metadata["config"])
     rec = rr.RecordingStream("testbed")
-    rec.save(str(path), default_blueprint=blueprint(kind))
+    rec.save(str(path), default_blueprint=of_config(kind, cfg))
     for t in range(3):
         for line in ("step", "episode", "sample"):
             rec.set_time(line, sequence=t)
@@ -79,7 +84,7 @@ def test_each_view_shows_something_and_no_error(kind, shots):
     assert res.returncode == 0, res.stderr[-2000:]
     rrd = sorted(out.glob("*.rrd"))[0]
     state, views = screenshot(rrd, out / "shot.png", (1400, 900), views=True)
-    _empty_twin(kind, out / "empty.rrd")
+    _empty_twin(kind, out / "empty.rrd", rrd)
     empty_state, empty_views = screenshot(out / "empty.rrd", out / "empty.png", (1400, 900), views=True)
     empty = {v.name: _png(empty_views[v.view_id])[28:] for v in empty_state.views if v.visible}
     assert (out / "shot.png").stat().st_size > 10_000
