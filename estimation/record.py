@@ -230,6 +230,7 @@ def log_walk(recorder: Recorder, result, i: int, setup, cloud: list | None) -> N
     ``step`` timeline:
 
     - ``/localize/S/truth``, ``/localize/S/METHOD/pose``: ``[x, y, yaw]`` in world metres (Scalars);
+    - ``/localize/S/METHOD/error``: the estimate's distance from the truth (m), per step;
     - ``/localize/S/mcl/particles``: the cloud as Arrows2D (position and heading, coloured by
       weight) and ``/localize/S/mcl/weights`` (Tensor), from ``cloud`` = [(poses, weights)] per step;
     - ``/localize/S/view/...``: the truth, each estimate with its 2σ ellipse, the 8 rays as measured
@@ -247,6 +248,8 @@ def log_walk(recorder: Recorder, result, i: int, setup, cloud: list | None) -> N
     for method, tracks in result.tracks.items():
         if tracks:
             recorder.columns(f"{base}/{method}/pose", tracks[i].poses, step=steps)
+            err = np.hypot(*(tracks[i].poses[:, :2] - w.poses[:, :2]).T)  # NaN where a method has no estimate
+            recorder.columns(f"{base}/{method}/error", err, step=steps)
     mcl = result.tracks.get("mcl") or []
     hmm = result.tracks.get("hmm") or []
     for t in steps:

@@ -66,22 +66,15 @@ def _learn() -> list:
 
 def _localize(seed: int) -> list:
     base = f"/localize/{seed}"
-    pose_names = {"truth": "truth", "mcl": "MCL", "hmm": "HMM", "ukf": "UKF"}
-    overrides = {f"{base}/truth": rr.SeriesLines(names=["truth x", "truth y", "truth θ"],
-                                                 colors=[_COLOURS["truth"]] * 3, widths=2.0,
-                                                 visible_series=[True, True, False])}
-    for m, label in pose_names.items():
-        if m != "truth":
-            overrides[f"{base}/{m}/pose"] = rr.SeriesLines(names=[f"{label} x", f"{label} y", f"{label} θ"],
-                                                           colors=[_colour(m)] * 3, widths=1.0,
-                                                           visible_series=[True, True, False])
+    names = {"mcl": "MCL", "hmm": "HMM", "ukf": "UKF"}
+    overrides = {f"{base}/{m}/error": rr.SeriesLines(names=[label], colors=[_colour(m)], widths=1.5)
+                 for m, label in names.items()}
     return [rrb.Horizontal(
         rrb.Spatial2DView(origin="/localize", name=f"seed {seed}: map, MCL cloud, rays, truth",
                           contents=["/localize/map/**", f"{base}/view/**"]),
         rrb.Vertical(
-            rrb.TimeSeriesView(origin=base, name=f"seed {seed}: position x, y (cells), truth against estimates",
-                               contents=[f"{base}/truth"] + [f"{base}/{m}/pose" for m in pose_names if m != "truth"],
-                               overrides=overrides),
+            rrb.TimeSeriesView(origin=base, name=f"seed {seed}: distance from the truth (m)",
+                               contents=[f"{base}/{m}/error" for m in names], overrides=overrides),
             rrb.Spatial2DView(origin=f"{base}/hmm", name=f"seed {seed}: HMM belief over the cells",
                               contents=[f"{base}/hmm/belief"]),
             _run_text("/meta/report/table", "results"),

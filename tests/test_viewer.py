@@ -26,7 +26,7 @@ RUNS = {
               {"maze: walls, greedy policy, path", "return per episode", "length per episode (steps)",
                "Q-table (state x action)", "run"}),
     "localize": (["localize", "--seeds", "1", "--global"],
-                 {"seed 0: map, MCL cloud, rays, truth", "seed 0: position x, y (cells), truth against estimates",
+                 {"seed 0: map, MCL cloud, rays, truth", "seed 0: distance from the truth (m)",
                   "seed 0: HMM belief over the cells", "results"}),
     "estimate": (["estimate", "--seeds", "1", "--scenarios", "gaussian", "--particles", "200"],
                  None),
