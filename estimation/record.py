@@ -297,8 +297,7 @@ def log_localization_summary(recorder: Recorder, summary: list[dict], keys=()) -
     """``/localize/summary/METHOD``: the deterministic figures of each row (``keys``), at step 0."""
     for row in summary:
         if not row.get("note"):
-            recorder.log(f"{LOCALIZE}/summary/{row['method']}",
-                         rr.Scalars([float(row.get(k, math.nan)) for k in keys]), step=0)
+            recorder.row(f"{LOCALIZE}/summary/{row['method']}", row, keys)
 
 
 def log_localization(recorder: Recorder, result, setup, *, record_seeds: int | None, clouds: dict,
@@ -421,8 +420,7 @@ def log_control_run(recorder: Recorder, run) -> None:
 def log_control_rows(recorder: Recorder, rows: list[dict], keys) -> None:
     """``/control/summary/<scenario>/<estimator>``: the figures ``keys`` of each row, at step 0."""
     for row in rows:
-        recorder.log(f"{CONTROL}/summary/{row['scenario']}/{row['estimator'].replace(':', '-')}",
-                     rr.Scalars([float(row.get(k, math.nan)) for k in keys]), step=0)
+        recorder.row(f"{CONTROL}/summary/{row['scenario']}/{row['estimator'].replace(':', '-')}", row, keys)
 
 
 def read_control(rec) -> dict | None:

@@ -151,8 +151,7 @@ def log_navigation_walk(recorder: Recorder, layout, episode, action_names) -> No
 def log_navigation_summary(recorder: Recorder, rows: list[dict], keys) -> None:
     """``/navigate/summary/POLICY``: the figures ``keys`` of each policy's row, at step 0."""
     for row in rows:
-        recorder.log(f"{NAVIGATE}/summary/{row['policy'].replace('/', '_')}",
-                     rr.Scalars([float(row.get(k, np.nan)) for k in keys]), step=0)
+        recorder.row(f"{NAVIGATE}/summary/{row['policy'].replace('/', '_')}", row, keys)
 
 
 def read_navigation(rec) -> dict | None:

@@ -16,6 +16,7 @@ The writer records three entities of its own: ``/meta`` (the run's metadata as m
 from __future__ import annotations
 
 import json
+import math
 import os
 import shutil
 import time
@@ -204,6 +205,11 @@ class Recorder:
                 self.rec.set_time(name, sequence=int(value))
         self.rec.log(entity, archetype)
         self.rec.reset_time()
+
+    def row(self, entity: str, row: dict, keys) -> None:
+        """A table row's figures ``keys`` (missing ones NaN) as one Scalars at step 0: a summary the
+        layers' readers take back with ``rec.series(entity)[1][-1]``."""
+        self.log(entity, rr.Scalars([float(row.get(k, math.nan)) for k in keys]), step=0)
 
     # -- whole series -----------------------------------------------------------------------------
     def columns(self, entity: str, values, **times) -> None:
