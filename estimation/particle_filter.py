@@ -25,8 +25,9 @@ p(z | x') / exp(lookahead), keeping the evidence estimate unbiased.
 After ``update``: ``x`` (weighted mean), ``P`` (weighted covariance), ``ess``,
 ``log_likelihood`` and ``total_log_likelihood`` (the particle estimate of the
 log marginal likelihood, unbiased on the natural scale). ``x`` and ``P`` are computed when
-first read, of the cloud the update weighed (a caller reading ``x`` alone skips P's three
-passes). No Python loop runs over particles; all randomness comes from the filter's ``Generator``.
+first read, of the cloud the update weighed (a caller reading ``x`` alone skips P's two
+passes). No Python loop runs over particles (numpy, and two loops compiled with numba); all
+randomness comes from the filter's ``Generator``.
 
 The genealogy is kept only on request (``track_ancestors=True``, or setting the attribute, as
 the smoothers in :mod:`estimation.smoothing` do when attached): then ``ancestors[i]`` = a_i, the
@@ -52,9 +53,53 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
 from .resampling import get_scheme, systematic
+
+
+# Two loops compiled with numba, each one pass over the cloud where numpy takes several. Every
+# operation in them is exactly rounded (IEEE +, −, ×, ÷, ceil; the cumulative sum adds in order,
+# as numpy's cumsum does), so they give numpy's results bit for bit (tested).
+@numba.njit(cache=True, nogil=True)
+def _centre(p: np.ndarray, x: np.ndarray, w: np.ndarray, dT: np.ndarray, dwT: np.ndarray) -> None:
+    """dT[j, i] = p[i, j] − x[j] and dwT[j, i] = dT[j, i] · w[i]: the covariance's two factors.
+    Two dimensions a pass: four output streams keep the memory busy where numpy's three passes
+    (one per column, then the product) each wait on it."""
+    n, d = p.shape
+    for j in range(0, d - 1, 2):
+        xa, xb = x[j], x[j + 1]
+        for i in range(n):
+            a, b, wi = p[i, j] - xa, p[i, j + 1] - xb, w[i]
+            dT[j, i], dT[j + 1, i], dwT[j, i], dwT[j + 1, i] = a, b, a * wi, b * wi
+    if d % 2:
+        j = d - 1
+        xj = x[j]
+        for i in range(n):
+            v = p[i, j] - xj
+            dT[j, i], dwT[j, i] = v, v * w[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _systematic_into(W: np.ndarray, u: float, cdf: np.ndarray, marks: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Systematic resampling's indices into ``idx``: with n_i = ceil(N·c_i − U) the draws below the
+    normalised cdf c_i, draw k goes to #{i < N−1 : n_i ≤ k}: a mark at each n_i, then their running
+    count (no branch on the data, unlike a merge)."""
+    n = W.shape[0]
+    s = 0.0
+    for i in range(n):
+        s += W[i]
+        cdf[i] = s
+    last = cdf[n - 1]
+    marks[:] = 0
+    for i in range(n - 1):  # c_i / c_N ≤ 1, so n_i is in [0, N]: a valid mark
+        marks[math.ceil(cdf[i] / last * n - u)] += 1
+    count = 0
+    for k in range(n):
+        count += marks[k]
+        idx[k] = count
+    return idx
 
 
 class ParticleFilter:
@@ -90,7 +135,7 @@ class ParticleFilter:
         self._dT, self._dwT = np.empty((self.dim, self.N)), np.empty((self.dim, self.N))
         self._lw = np.empty(self.N)
         self._w_spare = np.empty(self.N)  # resampling's uniform weights, while the update's await the estimate
-        # systematic resampling's cdf, counts and indices: ~8 N-sized temporaries a resampling otherwise
+        # systematic resampling's cdf, marks and indices: ~8 N-sized temporaries a resampling otherwise
         self._cdf = np.empty(self.N)
         self._marks = np.empty(self.N + 1, dtype=np.intp)
         self._idx = np.empty(self.N, dtype=np.intp)
@@ -298,23 +343,13 @@ class ParticleFilter:
 
     def _systematic(self, W: np.ndarray) -> np.ndarray:
         """:func:`~estimation.resampling.systematic` into the filter's buffers, the same indices bit
-        for bit: with n_i = ceil(N·c_i − U) the draws below c_i, draw k goes to #{i < N−1 : n_i ≤ k}."""
-        c = np.cumsum(W, out=self._cdf)
-        np.divide(c, c[-1], out=c)
-        np.multiply(c, self.N, out=c)
-        np.subtract(c, self.rng.random(), out=c)
-        np.ceil(c, out=c)
-        # a cumulative sum of marks at each particle's last draw replaces np.repeat, which has no out=
-        n_below, marks = self._idx, self._marks  # the counts pass through the index buffer first
-        np.copyto(n_below, c, casting="unsafe")
-        marks.fill(0)
-        np.add.at(marks, n_below[:-1], 1)
-        return np.cumsum(marks[:-1], out=self._idx)
+        for bit."""
+        return _systematic_into(W, self.rng.random(), self._cdf, self._marks, self._idx)
 
     # -- estimates ---------------------------------------------------------------------------
     def _defer(self, src: tuple[np.ndarray, np.ndarray] | None) -> None:
         # x and P of (weights, particles) when first read; None: of the cloud as it is then (a
-        # prediction). Most callers read x alone, and P costs three passes over the cloud more.
+        # prediction). Most callers read x alone, and P costs two passes over the cloud more.
         self._src, self._x, self._P = src, None, None
 
     def _mean(self) -> None:
@@ -327,12 +362,8 @@ class ParticleFilter:
         if self._x is None:
             self._mean()
         (w, p), x = self._src, self._x
-        # Centre column by column into a (d, N) buffer: numpy broadcasts over an (N, 2) array's
-        # short rows several times slower. The loop runs over dimensions, not particles.
-        dT = self._dT
-        for i in range(self.dim):
-            np.subtract(p[:, i], x[i], out=dT[i])
-        self._P = np.multiply(dT, w, out=self._dwT) @ dT.T
+        _centre(p, x, w, self._dT, self._dwT)
+        self._P = self._dwT @ self._dT.T
 
     def __repr__(self) -> str:
         return (f"ParticleFilter(N={self.N}, dim={self.dim}, resample={self.resample_name!r}, "

@@ -267,3 +267,53 @@ def test_a_bad_lookahead_is_refused_with_the_whole_message(g):
     with pytest.raises(ValueError, match="^" + re.escape("lookahead must return a finite or -inf array of shape (2,)")
                                          + "$"):
         pf.update(np.array([1.0]))
+
+
+# -- the compiled loops give numpy's results bit for bit -------------------------------------------
+@pytest.mark.parametrize("n, seed, zeros", [(1, 0, 0), (2, 1, 1), (7, 2, 3), (1000, 3, 0), (1000, 4, 400)])
+def test_the_filters_systematic_resampling_is_the_public_schemes_bit_for_bit(n, seed, zeros):
+    rng = np.random.default_rng(seed)
+    W = rng.random(n) ** 4  # uneven, and some exactly 0 (first, last and inside) where a count can be 0
+    W[rng.choice(n, size=min(zeros, n), replace=False)] = 0.0
+    if W.sum() == 0.0:
+        W[-1] = 1.0
+    W /= W.sum()
+    pf = _still(n, seed=seed)
+    pf.weights[:] = W
+    expected = systematic(W, copy.deepcopy(pf.rng))
+    got = pf._systematic(pf.weights)
+    assert got.dtype == expected.dtype and got.tobytes() == expected.tobytes()
+
+
+def test_systematic_resampling_by_hand_in_the_filters_buffers():
+    # c = (0.1, 0.1, 0.7, 1.0), U = 0.5, N = 4: n_i = ceil(4 c_i − 0.5) = (0, 0, 3, 4), so draws 0–2 go
+    # to particle 2 (the first with n_i > k) and draw 3 to particle 3: a zero weight inside gets none
+    pf = _still(4)
+    pf.rng = type("U", (), {"random": lambda self: 0.5})()
+    assert pf._systematic(np.array([0.1, 0.0, 0.6, 0.3])).tolist() == [2, 2, 2, 3]
+    assert pf._systematic(np.array([0.0, 0.0, 0.0, 1.0])).tolist() == [3, 3, 3, 3]
+    assert pf._systematic(np.array([1.0, 0.0, 0.0, 0.0])).tolist() == [0, 0, 0, 0]
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_the_covariance_is_numpys_formula_bit_for_bit(d):
+    rng = np.random.default_rng(d)
+    n = 500
+    particles = rng.normal(loc=3.0, size=(n, d)) * np.arange(1, d + 1)
+    pf = ParticleFilter(particles, lambda p, u, r: p, lambda p, z: -0.5 * (p[:, 0] - z[0]) ** 2, ess_threshold=1e-9)
+    pf.update(np.array([3.2]))
+    w = pf.weights
+
+    def numpys(p):
+        x = w @ p
+        dT = (p - x).T.copy()
+        return x, np.multiply(dT, w) @ dT.T
+
+    x, expected = numpys(pf.particles)
+    assert pf.x.tobytes() == x.tobytes() and pf.P.tobytes() == expected.tobytes()
+    assert np.allclose(pf.P, np.cov(pf.particles.T, aweights=w, bias=True), rtol=1e-12, atol=0)
+    # an F-ordered cloud from the transition is read as it is
+    pf.particles = np.asfortranarray(pf.particles)
+    pf._defer((w, pf.particles))
+    x, expected = numpys(pf.particles)
+    assert pf.x.tobytes() == x.tobytes() and pf.P.tobytes() == expected.tobytes()
