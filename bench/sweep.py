@@ -7,7 +7,8 @@ spec checks and the pool's start-up included): 12 cells of about 0.3 s, serial a
 default backend, each timed ``--repeats`` times, interleaved, median. Targets (issue 25): the
 default backend ≤ 0.8× serial on 12 cells, ≤ 0.55× on 64.
 
-The cells: Q-learning and SARSA × α ∈ {0.1, 0.3, 0.5, 0.7} × 8 seeds on Maze-v0 ``grid3x3``
+Each backend runs the 64 cells ``--repeats`` times, interleaved, and the median is shown with
+each repeat's ratio to the serial run beside it. The cells: Q-learning and SARSA × α ∈ {0.1, 0.3, 0.5, 0.7} × 8 seeds on Maze-v0 ``grid3x3``
 (slip 0.2, 120 episodes each). Both backends run the same cells into fresh folders in this
 run; the table is checked to be the same bit for bit. Target (issue 12): the process pool
 with 2 workers takes ≤ 0.6× the serial time on a 2-core machine. The overhead per cell —
@@ -79,18 +80,21 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--ray", action="store_true", help="also time the Ray backend (local cluster)")
-    p.add_argument("--repeats", type=int, default=3, help="runs of each backend in the small sweep")
+    p.add_argument("--repeats", type=int, default=3, help="runs of each backend, interleaved, in each sweep")
     args = p.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         path = tmp / "spec.toml"
         path.write_text(SPEC)
         spec = sweep.load_spec(path)
-        results = {}
-        for name, kw in [("serial", dict(backend="serial")),
-                         (f"process, {args.workers} workers", dict(backend="process", workers=args.workers))] + \
-                ([(f"ray, {args.workers} CPUs", dict(backend="ray", workers=args.workers))] if args.ray else []):
-            results[name] = timed(spec, tmp / name.split(",")[0], **kw)
+        backends = [("serial", dict(backend="serial")),
+                    (f"process, {args.workers} workers", dict(backend="process", workers=args.workers))] + \
+                   ([(f"ray, {args.workers} CPUs", dict(backend="ray", workers=args.workers))] if args.ray else [])
+        runs: dict[str, list] = {name: [] for name, _ in backends}
+        for k in range(args.repeats):  # interleaved: a machine that slows down slows every backend
+            for name, kw in backends:
+                runs[name].append(timed(spec, tmp / f"{name.split(',')[0]}-{k}", **kw))
+        results = {name: sorted(r, key=lambda tr: tr[0])[len(r) // 2] for name, r in runs.items()}
         base_t, base = results["serial"]
         job = sweep._jobs(spec, sweep.cells(spec)[:1], None)[0]
         row = dict(base["rows"][0])
@@ -107,14 +111,17 @@ def main(argv=None) -> int:
             print(f"a local Ray with {args.workers} CPUs: start {t1 - t0:.1f} s, shutdown "
                   f"{time.perf_counter() - t1:.1f} s")
         strip = [{k: v for k, v in r.items() if k != "wall_time"} for r in base["rows"]]
-        print("64-cell learning sweep (grid3x3, 120 episodes a cell), same run:")
+        print(f"64-cell learning sweep (grid3x3, 120 episodes a cell), same run, median of {args.repeats} interleaved:")
         for name, (t, res) in results.items():
             inside = sum(r["wall_time"] for r in res["rows"])
             workers = 1 if name == "serial" else args.workers
             overhead = (t * workers - inside) / len(res["rows"])
-            same = [{k: v for k, v in r.items() if k != "wall_time"} for r in res["rows"]] == strip
-            print(f"  {name:22s} {t:6.2f} s  {t / base_t:5.2f}x serial  cell {1e3 * inside / len(res['rows']):6.1f} ms"
-                  f"  overhead {1e3 * overhead:6.1f} ms per cell  table same as serial: {same}")
+            same = all([{k: v for k, v in r.items() if k != "wall_time"} for r in res_k["rows"]] == strip
+                       for _, res_k in runs[name])
+            ratios = sorted(tr[0] / sr[0] for tr, sr in zip(runs[name], runs["serial"]))
+            print(f"  {name:22s} {t:6.2f} s  {t / base_t:5.2f}x serial (each repeat: "
+                  f"{', '.join(f'{r:.2f}' for r in ratios)})  cell {1e3 * inside / len(res['rows']):6.1f} ms"
+                  f"  overhead {1e3 * overhead:6.1f} ms per cell  tables (every repeat) same as serial: {same}")
         print("  target: process pool <= 0.55x serial")
         small_sweep(tmp, args.workers, args.repeats)
     return 0

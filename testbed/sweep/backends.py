@@ -157,10 +157,13 @@ def _stop(pool) -> None:
 
 
 def _execute_pool(jobs: list[dict], workers: int, done) -> None:
-    """The cells on ``workers`` processes. Until the first worker is up (a forkserver's imports,
-    about 2 s here), the driver, which has loaded everything already, runs cells itself: a sweep
+    """The cells on ``workers`` processes. Until the first worker is up (the forkserver's imports,
+    about 0.6 s here), the driver, which has loaded everything already, runs cells itself: a sweep
     smaller than the pool's start-up runs as fast as serially, a larger one hands over to the
-    pool, with no estimate of the work needed. Which process ran a cell changes nothing in its row."""
+    pool, with no estimate of the work needed. The hand-over does not wait for the driver's cell:
+    the moment a worker is up, a thread gives the pool its first cells, and the driver takes no
+    more once it has finished the one it was running. Which process ran a cell changes nothing
+    in its row."""
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
 
@@ -168,27 +171,39 @@ def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     # waits forever) raises BrokenProcessPool when a worker dies.
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=pool_context(jobs[0]["experiment"]),
                                initializer=_end_with_parent, initargs=(os.getpid(),))
+    queue = list(reversed(jobs))  # popped from the end: in order
+    lock, handed = threading.Lock(), threading.Event()
     pings: list = []
+    running: set = set()
+    depth = 2 * workers  # cells in flight: each worker has its next one waiting
 
-    def start() -> None:  # a worker's start blocks until the forkserver has done its imports
+    def hand_over() -> None:  # a worker's start blocks until the forkserver has done its imports
         try:
             pings.extend(pool.submit(_ready) for _ in range(workers))
+            wait(pings, return_when=FIRST_COMPLETED)
+            with lock:
+                if not handed.is_set():  # the driver has not given up on the pool
+                    while queue and len(running) < depth:
+                        running.add(pool.submit(run_cell, queue.pop()))
+                    handed.set()
         except RuntimeError:  # the pool was shut down meanwhile: every cell ran in the driver
             pass
 
-    starter = threading.Thread(target=start, daemon=True, name="sweep-pool-start")
+    starter = threading.Thread(target=hand_over, daemon=True, name="sweep-pool-start")
     try:
-        queue = list(reversed(jobs))  # popped from the end: in order
         starter.start()
-        while queue and not any(p.done() for p in list(pings)):
-            done(run_cell(queue.pop()))
-        starter.join()
-        for p in pings:
+        while True:
+            with lock:
+                if handed.is_set() or not queue:
+                    handed.set()  # from now on the pool is the driver's to feed, or not needed
+                    break
+                job = queue.pop()
+            done(run_cell(job))
+        for p in list(pings):
             if p.done():
                 p.result()  # a worker that died on start-up raises here
-        running = set()
         while queue or running:
-            while queue and len(running) < 2 * workers:
+            while queue and len(running) < depth:
                 running.add(pool.submit(run_cell, queue.pop()))
             finished, running = wait(running, return_when=FIRST_COMPLETED)
             for fut in finished:
@@ -200,7 +215,7 @@ def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     except BaseException:
         _stop(pool)
         raise
-    if all(p.done() for p in pings):
+    if pings and all(p.done() for p in pings):
         pool.shutdown()
     else:  # every cell ran here before a worker was up: no need to wait for them
         _stop(pool)
