@@ -11,10 +11,12 @@ per frame). Each goes through :func:`testbed.video.render` into an MP4 in a temp
 so the figure includes the one background render and the encoder's start and finish.
 Reading a recorded cloud back (:func:`estimation.record.read_cloud`) is not in these figures.
 
-Then ``testbed learn``'s default run (old_town, 300 episodes, every step recorded) is timed
-in this process, without and with ``--record-video`` at 240×240, alternately ``--learn-runs``
-times each; the figure is the ratio of the medians, from the start of the run to the
-recording closed (the command's start-up, the same for both, left out).
+Then ``testbed learn``'s default run (old_town, 300 episodes, every step recorded), without and
+with ``--record-video`` at 240×240, alternately ``--learn-runs`` times each, two ways: the
+command as a user runs it, in a fresh process (what the user waits for: the renderer starts
+before the run's imports, so its own start-up overlaps theirs), and the run alone in this
+process (from the start of ``run_one`` to the recording closed, every import already done,
+so the renderer's start-up shows in full). Each figure is the ratio of the medians.
 
 Targets (issue 23): ≥ 200 frames/s without overlay, ≥ 60 with the particles, ≤ 25% added
 run time with ``--record-video``.
@@ -59,6 +61,21 @@ def timed(track, overlays, exact: bool, folder: Path, size: int) -> float:
     t0 = time.perf_counter()
     n = render(track, folder / "bench.mp4", width=size, height=size, fps=10, overlays=overlays, exact=exact)
     return n / (time.perf_counter() - t0)
+
+
+def learn_commands(n: int, folder: Path) -> tuple[float, float]:
+    """Median seconds of ``testbed learn --quiet`` in a fresh process, without and with
+    ``--record-video``, interleaved."""
+    import subprocess
+    import sys
+    plain, video = [], []
+    for k in range(n):
+        for flag, times in (([], plain), (["--record-video"], video)):
+            t0 = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "testbed.cli", "learn", "--quiet", "--out",
+                            str(folder / f"cmd-{k}-{bool(flag)}"), *flag], check=True, capture_output=True)
+            times.append(time.perf_counter() - t0)
+    return float(np.median(plain)), float(np.median(video))
 
 
 def learn_runs(n: int, folder: Path) -> tuple[float, float, int, int]:
@@ -116,6 +133,7 @@ def main() -> None:
         cloudy = timed(track(args.frames), ["particles"], False, folder, args.size)
         exact = timed(track(args.exact_frames), [], True, folder, args.size)
         learn = learn_runs(args.learn_runs, folder) if args.learn_runs else None
+        command = learn_commands(args.learn_runs, folder) if args.learn_runs else None
     print(f"maze {args.layout}, {args.size}x{args.size}, MP4 (H.264), rendering and encoding:")
     print("| path | frames | frames/s | target |")
     print("|---|---:|---:|---:|")
@@ -128,8 +146,11 @@ def main() -> None:
               f"({frames} frames, AV1, {extra / 1e3:.0f} kB added to the recording):")
         print("| run | seconds | ratio | target |")
         print("|---|---:|---:|---:|")
-        print(f"| without | {plain:.3f} | 1.00 | |")
-        print(f"| with --record-video | {video:.3f} | {video / plain:.2f} | ≤ 1.25 |")
+        cmd_plain, cmd_video = command
+        print(f"| the command, without | {cmd_plain:.3f} | 1.00 | |")
+        print(f"| the command, with --record-video | {cmd_video:.3f} | {cmd_video / cmd_plain:.2f} | ≤ 1.25 |")
+        print(f"| the run in this process, without | {plain:.3f} | 1.00 | |")
+        print(f"| the run in this process, with --record-video | {video:.3f} | {video / plain:.2f} | |")
 
 
 if __name__ == "__main__":

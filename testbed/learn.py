@@ -271,6 +271,19 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
     """One algorithm (``cfg.algorithm[0]``): train, evaluate, save the agent beside the recording.
     ``on_episode(episode, stats, agent)`` is called after each training episode, after it is recorded."""
     algo = cfg.algorithm[0]
+    # the renderer starts first: its imports and GL run while this process imports and builds the world
+    video = LearnVideo(cfg.env, parse_size(cfg.video_size), cfg.episodes) if cfg.record_video else None
+    try:
+        return _run_one(cfg, algo, video, out=out, stem=stem, progress=progress, metadata=metadata,
+                        on_episode=on_episode)
+    except BaseException:
+        if video is not None:
+            video.abort()
+        raise
+
+
+def _run_one(cfg: LearnConfig, algo: str, video, *, out: Path, stem: str, progress: bool, metadata: dict | None,
+             on_episode) -> LearnRun:
     from learning.record import episode_logger, log_evaluation, log_policy_arrows, log_q_table
     from sim.recording import Recorder, claim_path
 
@@ -280,7 +293,6 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
     meta = {"kind": "learn", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
     with Recorder(rrd, metadata=meta, blueprint=of_config("learn", cfg)) as recorder:
         env, agent = build(cfg, algo, recorder)
-        video = LearnVideo(recorder, cfg.env, parse_size(cfg.video_size), cfg.episodes) if cfg.record_video else None
         run_env = video.wrap(env) if video is not None else env  # the same steps, filmed
         recorder.progress.update(phase="training", episodes=0)
         try:
@@ -298,7 +310,7 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
                                   success=success_of(cfg.env))
         except KeyboardInterrupt:
             if video is not None:
-                video.abort()
+                video.abort()  # before the agent is saved: the renderer's work is no longer wanted
             # the agent's own count: an interrupt between an episode's end and its callback leaves the
             # recorded curve one episode short of it
             recorder.progress["episodes"] = agent.episodes
@@ -311,7 +323,7 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
         if isinstance(env, MazeCells):
             log_policy_arrows(recorder, agent, env.layout, env.headings)
         if video is not None:
-            video.close()
+            video.close(recorder)
         saved = agent.save(npz, env=env)
         env.close()
     return LearnRun(cfg, agent, result, evaluation, saved, rrd)

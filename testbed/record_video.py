@@ -66,22 +66,28 @@ def on_schedule(episode: int) -> bool:
 
 
 class LearnVideo:
-    """A learn run's ``/video``, made while it trains. :meth:`wrap` puts a
-    :class:`sim.video.EpisodePoses` around the env; each chosen episode's poses and caption, once it
-    is over, are piped to a renderer process (``python -m testbed.record_video``), which draws the
-    frames ``testbed video`` gives with :class:`sim.video.Scene` and feeds the AV1 encoder. The
-    training waits for neither — on two cores they run beside it, where a thread would take
-    turns with it for Python's lock — and :meth:`close` waits for both and logs the video.
+    """A learn run's ``/video``, made while it trains. The renderer process (``python -m
+    testbed.record_video``) starts with the object, before the run builds its world, so that its
+    imports, its encoder and its GL driver are ready by the first episode; :meth:`wrap` sends it
+    the world and puts a :class:`sim.video.EpisodePoses` around the env. Each chosen episode's
+    poses and caption, once it is over, are piped to the renderer, which draws the frames
+    ``testbed video`` gives with :class:`sim.video.Scene` and feeds the AV1 encoder. The training
+    waits for neither — on two cores they run beside it, where a thread would take turns with it
+    for Python's lock — and :meth:`close` waits for both and logs the video into ``recorder``.
     Episodes ``0 … trained - 1`` are training, the next the first evaluation."""
 
-    def __init__(self, recorder, env_id: str, size: tuple[int, int], trained: int):
+    def __init__(self, env_id: str, size: tuple[int, int], trained: int):
         from .video import CAMERAS
-        self.recorder, self.camera_of, self.size, self.trained = recorder, CAMERAS[env_id], size, trained
+        self.size, self.trained = size, trained
+        camera, moving = CAMERAS[env_id]
         self._tmp = tempfile.TemporaryDirectory(prefix="testbed-video-")
         self.mp4 = Path(self._tmp.name) / "learn.mp4"
-        self.env = self._proc = None
+        self.env = None
         self.steps: list[np.ndarray] = []
         self.episodes: list[np.ndarray] = []
+        self._proc = subprocess.Popen([sys.executable, "-m", "testbed.record_video", str(self.mp4),
+                                       str(size[0]), str(size[1]), camera, *moving],
+                                      stdin=subprocess.PIPE, stderr=subprocess.PIPE)
 
     def pick(self, episode: int) -> bool:
         return on_schedule(episode) if episode < self.trained else episode == self.trained
@@ -92,21 +98,21 @@ class LearnVideo:
         from sim.video import EpisodePoses
         model = Path(self._tmp.name) / "model.mjb"
         mujoco.mj_saveModel(env.unwrapped.model, str(model), None)  # the renderer's own copy
-        camera, moving = self.camera_of
-        self._proc = subprocess.Popen([sys.executable, "-m", "testbed.record_video", str(model), str(self.mp4),
-                                       str(self.size[0]), str(self.size[1]), camera, *moving],
-                                      stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+        self._send(str(model))
         self.env = EpisodePoses(env, self.pick, self._episode)
         return self.env
+
+    def _send(self, message) -> None:
+        pickle.dump(message, self._proc.stdin)
+        self._proc.stdin.flush()
 
     def _episode(self, episode: int, qpos: np.ndarray, steps: np.ndarray, episode_return: float) -> None:
         from .video import episode_caption
         self.steps.append(steps)
         self.episodes.append(np.full(len(steps), episode, dtype=np.int64))
-        pickle.dump((episode_caption(episode, self.trained, episode_return), qpos), self._proc.stdin)
-        self._proc.stdin.flush()
+        self._send((episode_caption(episode, self.trained, episode_return), qpos))
 
-    def close(self) -> int:
+    def close(self, recorder) -> int:
         """Ends the last episode, waits for the frames and logs them; returns the frame count."""
         try:
             self.env.finish()
@@ -116,41 +122,48 @@ class LearnVideo:
                 raise RuntimeError(f"--record-video: the renderer failed: {err.splitlines()[-1] if err else ''}")
             if not self.steps:
                 return 0
-            return self.recorder.video(VIDEO, self.mp4, step=np.concatenate(self.steps),
+            return recorder.video(VIDEO, self.mp4, step=np.concatenate(self.steps),
                                        episode=np.concatenate(self.episodes))
         finally:
             self.abort()
 
     def abort(self) -> None:
         """Drops the video (an interrupted run): the renderer stops, nothing is logged."""
-        if self._proc is not None and self._proc.poll() is None:
+        if self._proc.poll() is None:
             self._proc.kill()
             self._proc.wait()
-        if self._proc is not None:
-            for f in (self._proc.stdin, self._proc.stderr):
-                try:
-                    f.close()
-                except OSError:  # a pipe whose reader is gone
-                    pass
+        for f in (self._proc.stdin, self._proc.stderr):
+            try:
+                f.close()
+            except OSError:  # a pipe whose reader is gone
+                pass
         self._tmp.cleanup()
 
 
 def _render(argv: list[str]) -> None:
-    """The renderer process: ``MODEL.mjb OUT.mp4 WIDTH HEIGHT CAMERA BODY…``, then ``(caption, qpos)``
-    pickles on stdin until it closes."""
+    """The renderer process: ``OUT.mp4 WIDTH HEIGHT CAMERA BODY…``, then on stdin the pickled path
+    of the world's ``.mjb`` and ``(caption, qpos)`` pickles until it closes. Its imports and the
+    encoder start before the world arrives."""
     import os
     os.nice(10)  # behind the training on a shared core; the encoder it starts inherits this
     from sim.drawing import draw_text  # first: sim chooses MuJoCo's GL backend
     from sim.video import Scene, VideoWriter
 
     import mujoco
-    model = mujoco.MjModel.from_binary_path(argv[0])
-    scene = Scene(model, int(argv[2]), int(argv[3]), argv[4], argv[5:])
+    width, height = int(argv[1]), int(argv[2])
+    stdin = sys.stdin.buffer
+    writer = VideoWriter(argv[0], FPS, codec="av1")
     try:
-        with VideoWriter(argv[1], FPS, codec="av1") as writer:
+        model = mujoco.MjModel.from_binary_path(pickle.load(stdin))
+    except EOFError:  # the run ended before it built its world
+        writer.abort()
+        return
+    scene = Scene(model, width, height, argv[3], argv[4:])
+    try:
+        with writer:
             while True:
                 try:
-                    caption, qpos = pickle.load(sys.stdin.buffer)
+                    caption, qpos = pickle.load(stdin)
                 except EOFError:
                     break
                 for q in qpos:

@@ -92,6 +92,7 @@ def test_the_renderer_draws_exactly_testbed_videos_frames(runs, tmp_path, monkey
     model = tmp_path / "m.mjb"
     mujoco.mj_saveModel(tv.plan(rec).model, str(model), None)
     stdin = io.BytesIO()
+    pickle.dump(str(model), stdin)  # the world first, then the episodes
     for e in (0, 1, 8, 10):
         rows = shown.episode == e
         pickle.dump((shown.captions[int(np.nonzero(rows)[0][0])], shown.qpos[rows]), stdin)
@@ -113,7 +114,7 @@ def test_the_renderer_draws_exactly_testbed_videos_frames(runs, tmp_path, monkey
     monkeypatch.setattr(sv, "VideoWriter", Keep)
     monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(stdin))
     monkeypatch.setattr("os.nice", lambda n: 0)
-    rv._render([str(model), str(tmp_path / "x.mp4"), "64", "48", "top", "robot"])
+    rv._render([str(tmp_path / "x.mp4"), "64", "48", "top", "robot"])
     want = list(tv.frames(shown, width=64, height=48))
     assert len(written) == len(want) and all(np.array_equal(a, b) for a, b in zip(written, want))
 
@@ -158,8 +159,8 @@ def test_an_aborted_video_stops_its_renderer_and_leaves_nothing(tmp_path, needs_
     import gymnasium as gym
 
     from sim.recording import Recorder
-    with Recorder(tmp_path / "r.rrd") as recorder:
-        video = rv.LearnVideo(recorder, "testbed/Maze-v0", (64, 64), trained=5)
+    with Recorder(tmp_path / "r.rrd"):
+        video = rv.LearnVideo("testbed/Maze-v0", (64, 64), trained=5)
         env = video.wrap(gym.make("testbed/Maze-v0", layout="grid3x3"))
         env.reset(seed=0)
         for _ in range(3):
@@ -171,3 +172,31 @@ def test_an_aborted_video_stops_its_renderer_and_leaves_nothing(tmp_path, needs_
         from pathlib import Path
         assert not Path(scratch).exists()
     assert not any(e.startswith("/video") for e in read_recording(tmp_path / "r.rrd").entities)
+
+
+def test_a_run_that_fails_before_its_world_is_built_stops_the_renderer(tmp_path, monkeypatch):
+    # the renderer starts with the run, before the world is built; building it fails here
+    import testbed.learn as tl
+    started = []
+    real = rv.LearnVideo.__init__
+
+    def spy(self, *a, **k):
+        real(self, *a, **k)
+        started.append(self)
+    monkeypatch.setattr(rv.LearnVideo, "__init__", spy)
+
+    def no_world(*a, **k):
+        raise ValueError("no world")
+    monkeypatch.setattr(tl, "build", no_world)
+    with pytest.raises(ValueError, match="no world"):
+        tl.run_one(tl.LearnConfig(record_video=True, episodes=2), out=tmp_path, stem="s")
+    assert len(started) == 1 and started[0]._proc.poll() is not None
+    from pathlib import Path
+    assert not Path(started[0]._tmp.name).exists()
+
+
+def test_the_renderer_told_nothing_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setattr(sys, "stdin", io.TextIOWrapper(io.BytesIO()))
+    monkeypatch.setattr("os.nice", lambda n: 0)
+    rv._render([str(tmp_path / "x.mp4"), "64", "48", "top", "robot"])
+    assert list(tmp_path.iterdir()) == []
