@@ -271,7 +271,7 @@ def run_one(cfg: LearnConfig, *, out: Path, stem: str, progress: bool = False, m
     """One algorithm (``cfg.algorithm[0]``): train, evaluate, save the agent beside the recording.
     ``on_episode(episode, stats, agent)`` is called after each training episode, after it is recorded."""
     algo = cfg.algorithm[0]
-    # the renderer starts first: its imports and GL run while this process imports and builds the world
+    # the renderer starts first: its imports run while this process imports and builds the world
     video = LearnVideo(cfg.env, parse_size(cfg.video_size), cfg.episodes) if cfg.record_video else None
     try:
         return _run_one(cfg, algo, video, out=out, stem=stem, progress=progress, metadata=metadata,

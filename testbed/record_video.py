@@ -67,9 +67,8 @@ def on_schedule(episode: int) -> bool:
 
 class LearnVideo:
     """A learn run's ``/video``, made while it trains. The renderer process (``python -m
-    testbed.record_video``) starts with the object, before the run builds its world, so that its
-    imports, its encoder and its GL driver are ready by the first episode; :meth:`wrap` sends it
-    the world and puts a :class:`sim.video.EpisodePoses` around the env. Each chosen episode's
+    testbed.record_video``) starts with the object, before the run's own imports and its world,
+    so that its imports overlap theirs; :meth:`wrap` sends it the world and puts a :class:`sim.video.EpisodePoses` around the env. Each chosen episode's
     poses and caption, once it is over, are piped to the renderer, which draws the frames
     ``testbed video`` gives with :class:`sim.video.Scene` and feeds the AV1 encoder. The training
     waits for neither — on two cores they run beside it, where a thread would take turns with it
@@ -78,7 +77,7 @@ class LearnVideo:
 
     def __init__(self, env_id: str, size: tuple[int, int], trained: int):
         from .video import CAMERAS
-        self.size, self.trained = size, trained
+        self.trained = trained
         camera, moving = CAMERAS[env_id]
         self._tmp = tempfile.TemporaryDirectory(prefix="testbed-video-")
         self.mp4 = Path(self._tmp.name) / "learn.mp4"
@@ -123,7 +122,7 @@ class LearnVideo:
             if not self.steps:
                 return 0
             return recorder.video(VIDEO, self.mp4, step=np.concatenate(self.steps),
-                                       episode=np.concatenate(self.episodes))
+                                  episode=np.concatenate(self.episodes))
         finally:
             self.abort()
 
@@ -142,8 +141,8 @@ class LearnVideo:
 
 def _render(argv: list[str]) -> None:
     """The renderer process: ``OUT.mp4 WIDTH HEIGHT CAMERA BODY…``, then on stdin the pickled path
-    of the world's ``.mjb`` and ``(caption, qpos)`` pickles until it closes. Its imports and the
-    encoder start before the world arrives."""
+    of the world's ``.mjb`` and ``(caption, qpos)`` pickles until it closes. Its imports run
+    before the world arrives."""
     import os
     os.nice(10)  # behind the training on a shared core; the encoder it starts inherits this
     from sim.drawing import draw_text  # first: sim chooses MuJoCo's GL backend
