@@ -41,6 +41,7 @@ TESTS = {
     "sim/sensors.py": ["tests/test_sensors.py", "tests/test_estimation.py", "tests/test_envs.py", "tests/test_empty_inputs.py"],
     "sim/layouts.py": ["tests/test_layouts.py", "tests/test_inputs.py"],
     "sim/discretize.py": ["tests/test_discretize.py"],
+    "sim/tiles.py": ["tests/test_tiles.py"],
     "sim/maze_env.py": ["tests/test_envs.py", "tests/test_ranges.py"],
     "sim/cart_env.py": ["tests/test_envs.py"],
     "sim/traveller_env.py": ["tests/test_envs.py"],

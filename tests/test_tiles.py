@@ -1,7 +1,10 @@
 """Tile coding and the linear agents: active features, sharing by closeness, hashing, wrapping, the
-one-tiling equivalence with tabular SARSA, true online SARSA(λ) against its forward view."""
+one-tiling equivalence with tabular SARSA, true online SARSA(λ) against its forward view; then the
+coder's, the wrapper's and tiles_for's contract case by case (hand-worked tiles, boundaries, whole
+messages), for the module's mutation tests."""
 
 import math
+import re
 import warnings
 
 import gymnasium as gym
@@ -201,3 +204,257 @@ def test_a_linear_agent_saves_and_loads_with_its_world(tmp_path):
     assert np.array_equal(back.q, agent.q) and back.lam == 0.9 and back.n_tilings == 4
     with pytest.raises(ValueError, match="Q-table is"):
         load_agent(path, tiles_for(gym.make("MountainCar-v0"), "tiles:8x8", 4))
+
+
+# --- the coder's contract, case by case (each value worked by hand) ---------------------------------
+
+class Plain(gym.Env):
+    """An env made without gym.make (so with no spec) whose observation space is ``space``."""
+
+    def __init__(self, space):
+        self.observation_space = space
+        self.action_space = gym.spaces.Discrete(2)
+
+
+def _box(low, high):
+    return gym.spaces.Box(np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64), dtype=np.float64)
+
+
+def test_one_tile_per_dimension_is_a_coder():
+    # 1 tile over [0, 1], 4 tilings displaced by t/4: x = 0.6 is floor(0.6, 0.85, 1.1, 1.35) = 0, 0, 1, 1
+    # of the 2 tiles of each tiling; x = 0.3 is floor(0.3, 0.55, 0.8, 1.05) = 0, 0, 0, 1
+    coder = TileCoder([0.0], [1.0], [1], 4)
+    assert coder.per_tiling == 2 and coder.n_features == 8
+    assert coder([0.6]).tolist() == [0, 2, 5, 7] and coder([0.3]).tolist() == [0, 2, 4, 7]
+
+
+def test_the_defaults_are_8_tilings_without_wrapping_or_hashing():
+    coder = TileCoder([0.0, 0.0], [1.0, 1.0], [4, 4])
+    assert coder.n_tilings == 8 and coder.n_features == 8 * 25 and coder.hash_size is None
+    assert coder.wrap.tolist() == [False, False] and coder.wrap.dtype == bool
+
+
+def test_a_non_square_grid_ravels_row_major():
+    # tiles (2, 3) over the unit square, one tiling: 3 x 4 tiles, strides (4, 1); (0.75, 0.5) is tile
+    # (floor 1.5, floor 1.5) = (1, 1), index 5; the top corner is the extra tile (2, 3), index 11
+    coder = TileCoder([0.0, 0.0], [1.0, 1.0], [2, 3], 1)
+    assert coder.strides.tolist() == [4, 1] and coder.per_tiling == 12
+    assert coder([0.75, 0.5]).tolist() == [5] and coder([1.0, 1.0]).tolist() == [11]
+    assert coder([0.25, 0.9]).tolist() == [0 * 4 + 2] and coder([0.9, 0.1]).tolist() == [1 * 4 + 0]
+
+
+@pytest.mark.parametrize("args, kwargs, message", [
+    (([], [], []), {}, "low, high and tiles must be 1-D of one length (the dimensions), got (0,), (0,) and (0,)"),
+    (([0.0], [1.0], [0]), {}, "tiles must be integers >= 1 per dimension, got [0]"),
+    (([0.0], [1.0], [2.5]), {}, "tiles must be integers >= 1 per dimension, got [2.5]"),
+    (([None], [1.0], [4]), {}, "tile coding needs finite bounds, got low [nan], high [1.0]"),  # a JSON null
+    (([0.0], [None], [4]), {}, "tile coding needs finite bounds, got low [0.0], high [nan]"),
+    (([0.0], [1.0], [4], 8), dict(hash_size=0), "hash_size must be an integer >= 1, got 0"),
+    (([0.0], [1.0], [4], 8), dict(hash_size=2.5), "hash_size must be an integer >= 1, got 2.5"),
+    (([0.0], [1.0], [4], 8), dict(hash_size="64"), "hash_size must be an integer >= 1, got '64'"),
+])
+def test_bad_coders_are_refused_with_the_whole_message(args, kwargs, message):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # 8 tilings for 1 dimension
+        with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+            TileCoder(*args, **kwargs)
+
+
+def test_a_missing_reading_is_refused_by_name():
+    coder = TileCoder([0.0, 0.0], [1.0, 1.0], [4, 4], 8)
+    for x in ([0.5, None], [0.5, math.nan], [[0.5, 0.5], [math.inf, 0.5]]):
+        with pytest.raises(ValueError, match="^tile coding needs finite observations$"):
+            coder(x)
+
+
+def test_too_few_tilings_warn_at_the_boundary():
+    # the book's advice: at least 4 x the dimensions; exactly 4 d, and a single tiling, do not warn
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        TileCoder([0.0, 0.0], [1.0, 1.0], [4, 4], 8)
+        TileCoder([0.0, 0.0], [1.0, 1.0], [4, 4], 1)
+        TileCoder([0.0], [1.0], [4], 4)
+    for lows, n in (([0.0, 0.0], 4), ([0.0], 2)):
+        d = len(lows)
+        message = (f"{n} tilings for {d} dimensions: the book advises at least 4 x the dimensions, and a "
+                   "power of 2")
+        with pytest.warns(UserWarning, match=f"^{re.escape(message)}$"):
+            TileCoder(lows, [1.0] * d, [4] * d, n)
+
+
+# mutmut's trampoline wraps each method (functools.wraps leaves __wrapped__), and its frames then sit
+# between the caller and the warning: the caller's line cannot be checked under it
+_WRAPPED = hasattr(TileCoder.__init__, "__wrapped__")
+
+
+@pytest.mark.skipif(_WRAPPED, reason="the methods are wrapped: extra frames between the caller and warn")
+def test_the_warnings_name_the_callers_line():
+    with pytest.warns(UserWarning, match="tilings for 2 dimensions") as rec:
+        TileCoder([0.0, 0.0], [1.0, 1.0], [4, 4], 2)
+    assert rec[0].filename == __file__
+    coder = TileCoder([0.0], [1.0], [8], 1, hash_size=1)
+    with pytest.warns(UserWarning, match="hash table is full") as rec:
+        coder([[0.1], [0.9]])
+    assert rec[0].filename == __file__
+
+
+def test_the_hash_table_hands_out_indices_in_order_then_shares_them():
+    # 8 tiles over [0, 1], one tiling: x is raw tile floor(8x). Three slots: raw tiles 0, 2 and 7
+    # get 0, 1 and 2 as they come, and keep them; then the table is full and raw tile 4 shares
+    # hash(4) % 3 = 1, raw tile 5 shares 5 % 3 = 2 (an int hashes to itself), each lookup counted
+    coder = TileCoder([0.0], [1.0], [8], 1, hash_size=3)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        got = [coder([x])[0] for x in (0.05, 0.3, 0.05, 0.9, 0.3)]
+        assert got == [0, 1, 0, 2, 1] and coder.collisions == 0 and not caught
+        assert coder([0.55]).tolist() == [1] and coder.collisions == 1
+        assert coder([0.7]).tolist() == [2] and coder.collisions == 2
+        assert coder([0.55]).tolist() == [1] and coder.collisions == 3  # still not in the table: counted again
+        assert coder([0.9]).tolist() == [2] and coder.collisions == 3  # a tile of the table is no collision
+    message = ("the tile coder's hash table is full (3 tiles): new tiles now share indices (coder.collisions "
+               "counts them)")
+    assert [str(w.message) for w in caught] == [message]  # once, at the first collision
+    f = coder(np.array([[0.05], [0.55], [0.9]]))
+    assert f.dtype == np.int64 and f.shape == (3, 1) and f.tolist() == [[0], [1], [2]]
+    assert np.arange(3)[coder([0.3])].tolist() == [1]  # the indices index an array
+
+
+def test_a_hash_table_of_one_index_is_allowed():
+    coder = TileCoder([0.0], [1.0], [4], 1, hash_size=1)
+    assert coder.n_features == 1 and coder([0.1]).tolist() == [0]
+    with pytest.warns(UserWarning, match="hash table is full"):
+        assert coder([0.9]).tolist() == [0]
+    assert coder.collisions == 1
+
+
+def test_the_spec_is_plain_json_and_rebuilds_the_coder():
+    import json
+    coder = TileCoder([-1, 0], [1, 2], [4, 3], 8, wrap=[0, 1], hash_size=None)
+    spec = coder.spec()
+    # the same text whatever types the bounds and the wrap flags came as
+    assert json.dumps(spec) == ('{"type": "tiles", "low": [-1.0, 0.0], "high": [1.0, 2.0], "tiles": [4, 3], '
+                                '"n_tilings": 8, "wrap": [false, true], "hash_size": null}')
+    assert json.dumps(TileCoder([0.0], [1.0], [4], 4, hash_size=16).spec()) == (
+        '{"type": "tiles", "low": [0.0], "high": [1.0], "tiles": [4], "n_tilings": 4, "wrap": [false], '
+        '"hash_size": 16}')
+    again = TileCoder(**{k: v for k, v in spec.items() if k != "type"})
+    X = np.random.default_rng(4).uniform([-1.0, 0.0], [1.0, 2.0], size=(20, 2))
+    assert np.array_equal(again(X), coder(X)) and again.per_tiling == 5 * 3
+
+
+# --- the wrapper ---------------------------------------------------------------------------------------
+
+def test_the_wrapper_defaults_to_8_tilings_over_the_spaces_bounds():
+    env = TileObservation(gym.make("MountainCar-v0"), tiles=4)
+    assert env.coder.n_tilings == 8 and env.observation_space == gym.spaces.MultiDiscrete([200] * 8)
+    assert env.coder.low.tolist() == pytest.approx([-1.2, -0.07]) and env.dims == [0, 1]
+
+
+def test_the_wrapper_codes_the_chosen_dimensions_in_their_order():
+    # 4 tiles over [0, 1], one tiling: 0.8 is tile 3 and 0.1 tile 0; dims (2, 0) ravel as 3 * 5 + 0
+    env = TileObservation(Plain(_box([0, 0, 0], [1, 1, 1])), tiles=4, n_tilings=1, dims=[2])
+    assert env.observation(np.array([0.1, 0.2, 0.8])).tolist() == [3]
+    env = TileObservation(Plain(_box([0, 0, 0], [1, 1, 1])), tiles=4, n_tilings=1, dims=(2, 0))
+    assert env.observation([0.1, 0.2, 0.8]).tolist() == [15] and env.dims == [2, 0]
+    assert env.discretizer_spec == {"type": "tiles", "low": [0.0, 0.0], "high": [1.0, 1.0], "tiles": [4, 4],
+                                    "n_tilings": 1, "wrap": [False, False], "hash_size": None, "dims": [2, 0]}
+
+
+def test_the_wrapper_hands_on_wrap_and_hash_size():
+    env = TileObservation(Plain(_box([0, 0, 0], [1, 1, 1])), tiles=4, n_tilings=1, wrap=[True, False, False],
+                          hash_size=64)
+    assert env.coder.per_tiling == 4 * 5 * 5 and env.coder.wrap.tolist() == [True, False, False]
+    assert env.coder.hash_size == 64 and env.observation_space == gym.spaces.MultiDiscrete([64])
+
+
+@pytest.mark.parametrize("space, kwargs, message", [
+    (gym.spaces.Discrete(3), {}, "tile coding needs a 1-D Box observation, got Discrete(3)"),
+    (gym.spaces.Box(0.0, 1.0, (2, 2), dtype=np.float64), {},
+     "tile coding needs a 1-D Box observation, got Box(0.0, 1.0, (2, 2), float64)"),
+    (_box([0, 0], [1, 1]), dict(dims=[2]), "dims [2]: the observation has 2 dimensions"),
+    (_box([0, 0], [1, 1]), dict(dims=[-1]), "dims [-1]: the observation has 2 dimensions"),
+    (_box([0, 0], [1, np.inf]), {},
+     "the observation's bounds over dims [0, 1] are not finite ([0.0, 0.0], [1.0, inf]): give low and high"),
+    (_box([0, 0], [1, 1]), dict(low=[None, 0.0]),
+     "the observation's bounds over dims [0, 1] are not finite ([nan, 0.0], [1.0, 1.0]): give low and high"),
+    (_box([0, 0], [1, 1]), dict(high=[1.0, None]),
+     "the observation's bounds over dims [0, 1] are not finite ([0.0, 0.0], [1.0, nan]): give low and high"),
+])
+def test_the_wrapper_refuses_what_it_cannot_code(space, kwargs, message):
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        TileObservation(Plain(space), tiles=4, n_tilings=8, **kwargs)
+
+
+# --- tiles_for: the worlds ---------------------------------------------------------------------------
+
+def test_tiles_for_records_its_spec_and_hands_on_tilings_and_hash_size():
+    from sim.discretize import discretize
+    env = tiles_for(gym.make("MountainCar-v0"), "tiles:4x4", 16, hash_size=64)
+    assert env.discretizer_spec == {"type": "tiles", "features": "tiles:4x4", "n_tilings": 16, "hash_size": 64}
+    assert env.coder.n_tilings == 16 and env.coder.hash_size == 64
+    assert env.observation_space == gym.spaces.MultiDiscrete([64] * 16)
+    again = discretize(gym.make("MountainCar-v0"), env.discretizer_spec)
+    assert again.coder.spec() == env.coder.spec()
+
+
+@pytest.mark.parametrize("make, spec, message", [
+    (lambda: gym.make("MountainCar-v0"), "bins:8x8", "features must be tiles:AxB…, got 'bins:8x8'"),
+    (lambda: gym.make("MountainCar-v0"), "tiles:8xa",
+     "features 'tiles:8xa': the tiles per dimension must be integers, as in tiles:8x8"),
+    (lambda: gym.make("MountainCar-v0"), "tiles:8x8x8",
+     "features tiles:8x8x8: 3 dimensions of tiles, the world has 2 (the observation's dimensions)"),
+    (lambda: gym.make("FrozenLake-v1"), "tiles:8",
+     "features tiles:8: tile coding needs a 1-D Box observation, FrozenLake-v1 has Discrete(16)"),
+    (lambda: Plain(gym.spaces.Discrete(3)), "tiles:8",
+     "features tiles:8: tile coding needs a 1-D Box observation, the env has Discrete(3)"),
+    (lambda: Plain(gym.spaces.Box(0.0, 1.0, (2, 2), dtype=np.float64)), "tiles:8x8",
+     "features tiles:8x8: tile coding needs a 1-D Box observation, the env has Box(0.0, 1.0, (2, 2), float64)"),
+    (lambda: gym.make("testbed/Cart-v0"), "tiles:4",
+     "features tiles:4: 1 dimensions of tiles, the world has 2 (the tracking error and the velocity)"),
+    (lambda: gym.make("testbed/Maze-v0", layout="grid3x3"), "tiles:4x4",
+     "features tiles:4x4: 2 dimensions of tiles, the world has 3 (x, y and yaw)"),
+])
+def test_tiles_for_refuses_features_that_do_not_fit(make, spec, message):
+    with pytest.raises(ValueError, match=f"^{re.escape(message)}$"):
+        tiles_for(make(), spec, 8)
+
+
+def test_tiles_for_an_env_made_by_hand():
+    env = tiles_for(Plain(_box([0, 0], [1, 1])), "tiles:4x4", 1)
+    assert env.observation([0.3, 0.8]).tolist() == [1 * 5 + 3]
+
+
+def test_tiles_for_the_cart_codes_its_tracking_error_and_velocity_with_five_forces():
+    # the cart's observation (x, v, target, ·) → (x − target, v) over ±1 and ±3; 4 x 4 tiles, one tiling
+    # (5 x 5): x = 0.5, target −0.4 is an error of 0.9, tile floor(1.9 · 2) = 3; v = 1.2 is tile
+    # floor(4.2 · 4/6) = 2; index 3 · 5 + 2 = 17
+    env = tiles_for(gym.make("testbed/Cart-v0"), "tiles:4x4", 1)
+    tiled = env.env
+    assert tiled.coder.low.tolist() == [-1.0, -3.0] and tiled.coder.high.tolist() == [1.0, 3.0]
+    assert tiled.observation(tiled.env.observation(np.array([0.5, 1.2, -0.4, 0.7]))).tolist() == [17]
+    assert env.action_space == gym.spaces.Discrete(5) and env.observation_space == gym.spaces.MultiDiscrete([25])
+    obs, _ = env.reset(seed=0)
+    env.step(4)  # the largest of five force levels: +8 N
+    assert env.unwrapped.data.ctrl[0] == pytest.approx(8.0) and 0 <= obs[0] < 25
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 8 tilings are enough for 2 dimensions, and the bounds are float64
+        hashed = tiles_for(gym.make("testbed/Cart-v0"), "tiles:4x4", 8, hash_size=50)
+    assert hashed.env.coder.n_tilings == 8 and hashed.env.coder.hash_size == 50
+    assert hashed.observation_space == gym.spaces.MultiDiscrete([50] * 8)
+
+
+def test_tiles_for_the_maze_codes_x_y_and_a_wrapping_yaw():
+    # grid3x3 with cells of 0.5: x and y over [0, 1.5], yaw over [−π, π) wrapping; tiles 3 x 3 x 4, one
+    # tiling: 4 x 4 x 4 tiles (no extra yaw tile), strides (16, 4, 1). x = 1.2 is tile floor(2.4) = 2,
+    # y = 1.1 tile floor(2.2) = 2, yaw −3 tile floor(0.14/2π · 4) = 0: index 40 (velocity 0.9 and the
+    # first range 2.0 are not read). The start, (0.25, 1.25) facing east: tiles 0, 2, 2, index 10
+    from sim.layouts import load_layout
+    env = tiles_for(gym.make("testbed/Maze-v0", layout=load_layout("grid3x3", cell_size=0.5)), "tiles:3x3x4", 1)
+    assert env.dims == [0, 1, 4] and env.coder.wrap.tolist() == [False, False, True]
+    assert env.coder.low.tolist() == [0.0, 0.0, -math.pi] and env.coder.high.tolist() == [1.5, 1.5, math.pi]
+    o = np.zeros(13)
+    o[[0, 1, 2, 4, 5]] = 1.2, 1.1, 0.9, -3.0, 2.0
+    assert env.observation(o).tolist() == [40]
+    assert env.reset(seed=0)[0].tolist() == [10]
+    hashed = tiles_for(gym.make("testbed/Maze-v0", layout="grid3x3"), "tiles:3x3x4", 16, hash_size=100)
+    assert hashed.coder.n_tilings == 16 and hashed.coder.hash_size == 100
