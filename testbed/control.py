@@ -16,26 +16,31 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-import sim  # noqa: F401  (registers the environments)
-from estimation.cart import SCENARIOS, CartProblem
-from estimation.cart.closed_loop import ESTIMATORS, make_env, measured_sigma, paired_excess, parse_estimator, run_loop
-from estimation.cart.compare import applicable, write_rows
-from estimation.cart.control import Tracker
-from estimation.record import log_control_rows, log_control_run
-from sim.recording import Recorder, claim_path
+from estimation.cart import SCENARIOS
+from estimation.cart.scenarios import ESTIMATORS, applicable, parse_estimator
 
-from .blueprints import of_config
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
-from .reports import log_report
+
+if TYPE_CHECKING:
+    from estimation.cart.model import CartProblem
 
 #: scenarios where the separation principle's prediction holds (linear dynamics, Gaussian noise)
 LINEAR_GAUSSIAN = ("gaussian",)
 #: after this many steps the estimate has settled: Σ and the excess cost are measured from here
 BURN_IN = 20
+
+#: what ``run`` imports when it runs (this module imports only what its options name, so that
+#: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
+RUNS_WITH = (
+    "estimation.cart.closed_loop", "estimation.cart.compare", "estimation.cart.control",
+    "estimation.cart.model", "estimation.record", "gymnasium", "learning", "sim.discretize", "sim.recording",
+    "testbed.blueprints", "testbed.reports", "testbed.sweep.metrics", "tqdm",
+)
 
 
 @dataclass
@@ -129,6 +134,8 @@ class QTableController:
 
 
 def make_controller(cfg: ControlConfig, problem: CartProblem):
+    from estimation.cart.closed_loop import make_env
+    from estimation.cart.control import Tracker
     Q, R = cfg.weights()
     if cfg.controller == "lqr":
         env = make_env(problem)
@@ -143,6 +150,8 @@ def _ci95(v) -> float:
 
 def summarise(scenario: str, estimator: str, runs: list, truth_runs: list | None, controller) -> dict:
     """A (scenario, estimator) row (see the module docstring)."""
+    from estimation.cart.closed_loop import measured_sigma, paired_excess
+    from estimation.cart.control import Tracker
     costs = np.array([r.cost for r in runs])
     row = {"scenario": scenario, "estimator": estimator, "seeds": len(runs), "cost": float(costs.mean()),
            "cost_ci": _ci95(costs), "ratio": math.nan, "rms_error": float(np.mean([r.rms_error for r in runs])),
@@ -196,6 +205,15 @@ def run(cfg: ControlConfig, *, out: Path, stem: str, progress: bool = False, met
     and ``stem.json``. Returns ``(runs, rows, recording)``. Each seed is recorded when every estimator
     has run on it; Ctrl-C keeps the finished seeds."""
     from tqdm import tqdm
+
+    from estimation.cart.closed_loop import make_env, run_loop
+    from estimation.cart.compare import write_rows
+    from estimation.cart.model import CartProblem
+    from estimation.record import log_control_rows, log_control_run
+    from sim.recording import Recorder, claim_path
+
+    from .blueprints import of_config
+    from .reports import log_report
     problems = {name: CartProblem(name) for name in cfg.scenarios}
     controllers = {name: make_controller(cfg, p) for name, p in problems.items()}  # a bad agent fails here
     rrd = claim_path(out, stem, ".rrd", also=(".csv", ".json"))

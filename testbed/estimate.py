@@ -9,17 +9,24 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from estimation.cart import SCENARIOS
-from estimation.cart.compare import FILTERS, CompareResult, applicable, compare, markdown_table
-from estimation.record import log_compared_run, log_comparison_rows
+from estimation.cart.scenarios import FILTERS, applicable
 from estimation.resampling import SCHEMES
-from sim.recording import Recorder, claim_path
 
-from .blueprints import of_config
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
-from .reports import log_report
+
+if TYPE_CHECKING:
+    from estimation.cart.compare import CompareResult
+
+#: what ``run`` imports when it runs (this module imports only what its options name, so that
+#: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
+RUNS_WITH = (
+    "estimation.cart.compare", "estimation.record", "sim.recording", "testbed.blueprints", "testbed.reports",
+    "testbed.sweep.metrics",
+)
 
 
 @dataclass
@@ -56,6 +63,12 @@ def run(cfg: EstimateConfig, *, out: Path, stem: str, progress: bool = False,
 
     Each seed is recorded as soon as every filter has run on it. Ctrl-C or SIGTERM keeps the
     finished seeds, writes the table over them and raises :class:`~testbed.interrupt.Interrupted`."""
+    from estimation.cart.compare import compare, markdown_table
+    from estimation.record import log_compared_run, log_comparison_rows
+    from sim.recording import Recorder, claim_path
+
+    from .blueprints import of_config
+    from .reports import log_report
     rrd = claim_path(out, stem, ".rrd", also=("." + cfg.format,))
     meta = {"kind": "estimate", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
     shown: list[int] = []

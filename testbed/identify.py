@@ -12,17 +12,19 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from estimation.cart import SCENARIOS, CartProblem
 import numpy as np
 
-from estimation.record import IDENTIFY, log_cart_run, log_chain, log_posterior, read_cart_run
-from estimation.cart.sysid import identify, partial_posterior, tuned_vs_mistuned
-from sim.recording import Recorder, claim_path, read_recording
+from estimation.cart import SCENARIOS
 
-from .blueprints import blueprint
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
-from .reports import log_report
+
+#: what ``run`` imports when it runs (this module imports only what its options name, so that
+#: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
+RUNS_WITH = (
+    "estimation.cart.model", "estimation.cart.sysid", "estimation.record", "sim.recording",
+    "testbed.blueprints", "testbed.reports",
+)
 
 
 @dataclass
@@ -40,6 +42,9 @@ class IdentifyConfig:
 
 def source_run(cfg: IdentifyConfig):
     """``(problem, run)`` to identify from: read from ``cfg.source`` or simulated fresh."""
+    from estimation.cart.model import CartProblem
+    from estimation.record import read_cart_run
+    from sim.recording import read_recording
     if cfg.source is not None:
         try:
             return read_cart_run(read_recording(cfg.source), "gaussian")
@@ -54,6 +59,12 @@ def run(cfg: IdentifyConfig, *, out: Path, stem: str, progress: bool = False, me
 
     The chain is recorded in blocks of 100 samples as they are drawn: Ctrl-C or SIGTERM keeps them,
     summarises the posterior over them and raises :class:`~testbed.interrupt.Interrupted`."""
+    from estimation.cart.sysid import identify, partial_posterior, tuned_vs_mistuned
+    from estimation.record import IDENTIFY, log_cart_run, log_chain, log_posterior
+    from sim.recording import Recorder, claim_path
+
+    from .blueprints import blueprint
+    from .reports import log_report
     problem, cart_run = source_run(cfg)  # a bad source fails before any file is created
     rrd = claim_path(out, stem, ".rrd")
     meta = {"kind": "identify", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}

@@ -30,6 +30,12 @@ from .record_video import LearnVideo, check_video_size, parse_size
 POLICIES = ("greedy", "epsilon-greedy", "softmax")
 DECAYS = ("constant", "linear", "exponential")
 
+#: what ``run`` imports when it runs (this module imports only what its options name, so that
+#: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
+RUNS_WITH = (
+    "learning.record", "learning.train", "sim.recording", "testbed.blueprints", "testbed.video",
+)
+
 
 @dataclass
 class LearnConfig:

@@ -12,26 +12,30 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import sim  # noqa: F401  (registers the environments)
-from estimation.maze.compare import DETERMINISTIC, METHODS, MazeSetup, compare, markdown_table, reliability_table
-from estimation.maze.problem import SENSOR_MODELS
-from estimation.cart.compare import write_rows
-from estimation.maze.mcl import KLD, Recovery
-from estimation.record import log_localization_summary, log_map, log_walk
-from sim.recording import Recorder, claim_path
+from estimation.maze import METHODS, SENSOR_MODELS
 
-from .blueprints import of_config
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
 from .record_video import check_video_size, log_run_video, parse_size
-from .reports import log_report
+
+if TYPE_CHECKING:
+    from estimation.maze.compare import MazeSetup
 
 WALKS = ("random", "active")
 #: An HMM over K cells keeps K x K transition matrices, one per action: 5 K^2 doubles.
 MAX_CELLS = 4000
 #: the most particles MCL may use (a million poses and their 8 beams: about 200 MB at a time)
 MAX_PARTICLES = 1_000_000
+
+#: what ``run`` imports when it runs (this module imports only what its options name, so that
+#: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
+RUNS_WITH = (
+    "estimation.cart.compare", "estimation.maze.compare", "estimation.maze.mcl", "estimation.maze.problem",
+    "estimation.record", "learning.pomdp", "numpy", "sim.layouts", "sim.maze_model", "sim.recording",
+    "testbed.blueprints", "testbed.reports", "testbed.sweep.metrics",
+)
 
 
 @dataclass
@@ -80,9 +84,10 @@ class LocalizeConfig:
     video_size: str = option("240x240", "--record-video's frame size, WIDTHxHEIGHT")
 
     def check(self) -> None:
+        from sim.layouts import load_layout
         check_video_size(self.video_size)
         try:
-            lay = sim.load_layout(self.layout)
+            lay = load_layout(self.layout)
         except ValueError as exc:
             raise ConfigError(f"--layout: {exc}") from None
         if "hmm" in self.methods and lay.n_free > MAX_CELLS:
@@ -102,6 +107,7 @@ class LocalizeConfig:
             raise ConfigError(f"--alpha-slow = {self.alpha_slow}: must be < --alpha-fast ({self.alpha_fast})")
 
     def setup(self) -> MazeSetup:
+        from estimation.maze.compare import MazeSetup
         o = self.range_outliers
         return MazeSetup(self.layout, slip=self.slip,
                          noise=dict(sigma_hit=self.range_sigma, p_short=o, p_max=o, p_rand=o),
@@ -115,8 +121,8 @@ def active_chooser(setup: MazeSetup, cfg: LocalizeConfig):
     expected entropy (ties drawn at random, seeded) — the dual policy's information step."""
     import numpy as np
 
-    from learning.pomdp import expected_entropy, maze_pomdp
     from estimation.maze.problem import open_moves
+    from learning.pomdp import expected_entropy, maze_pomdp
     from sim.maze_model import read_symbol
 
     lay = setup.lay
@@ -159,6 +165,14 @@ def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, me
 
     Each walk is recorded as soon as every method has finished it. Ctrl-C or SIGTERM keeps the
     finished walks, writes the table over them, and raises :class:`~testbed.interrupt.Interrupted`."""
+    from estimation.cart.compare import write_rows
+    from estimation.maze.compare import DETERMINISTIC, compare, markdown_table
+    from estimation.maze.mcl import KLD, Recovery
+    from estimation.record import log_localization_summary, log_map, log_walk
+    from sim.recording import Recorder, claim_path
+
+    from .blueprints import of_config
+    from .reports import log_report
     rrd = claim_path(out, stem, ".rrd", also=(".csv", ".json"))
     meta = {"kind": "localize", "seed": cfg.seed, "config": to_dict(cfg), **(metadata or {})}
     setup = cfg.setup()
@@ -226,6 +240,7 @@ def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, me
 
 def calibration(results: dict) -> str:
     """The reliability table of MCL's and the HMM's reported probability of their cell, per walk kind."""
+    from estimation.maze.compare import reliability_table
     parts = []
     for kind, res in results.items():
         table = reliability_table(res)

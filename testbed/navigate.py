@@ -19,27 +19,23 @@ from pathlib import Path
 
 import numpy as np
 
-import sim  # noqa: F401  (registers the environments)
-from estimation.cart.compare import write_rows
-from estimation.maze.compare import MazeSetup
-from estimation.maze.mcl import KLD, MCL
-from learning.belief_policies import QMDP, AlphaPolicy, Dual, MostLikelyState, Voting
-from learning.pbvi import pbvi
-from learning.pomdp import MAZE_ACTIONS, maze_pomdp, mdp_q
-from learning.record import log_navigation_summary, log_navigation_walk
-from sim.maze_model import read_symbol
-from sim.recording import Recorder, claim_path
-
-from .blueprints import of_config
 from .config import ConfigError, option, to_dict
 from .interrupt import Interrupted, deferred
 from .record_video import check_video_size, log_run_video, parse_size
-from .reports import log_report
 
 POLICIES = ("oracle", "mls", "qmdp", "voting", "dual", "pbvi")
 BELIEFS = ("hmm", "mcl")
 #: PBVI keeps an (A, Z, S, S) array of γ T O and backs up hundreds of beliefs a stage
 MAX_PBVI_CELLS = 400
+
+#: what ``run`` imports when it runs (this module imports only what its options name, so that
+#: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
+RUNS_WITH = (
+    "estimation.cart.compare", "estimation.maze.compare", "estimation.maze.mcl", "gymnasium", "learning",
+    "learning.belief_policies", "learning.pbvi", "learning.pomdp", "learning.record", "sim.discretize",
+    "sim.layouts", "sim.maze_model", "sim.recording", "testbed.blueprints", "testbed.reports",
+    "testbed.sweep.metrics", "tqdm",
+)
 
 
 @dataclass
@@ -80,9 +76,10 @@ class NavigateConfig:
     video_size: str = option("240x240", "--record-video's frame size, WIDTHxHEIGHT")
 
     def check(self) -> None:
+        from sim.layouts import load_layout
         check_video_size(self.video_size)
         try:
-            lay = sim.load_layout(self.layout)
+            lay = load_layout(self.layout)
         except ValueError as exc:
             raise ConfigError(f"--layout: {exc}") from None
         for p in self.policies:
@@ -130,6 +127,8 @@ class World:
     """The maze, its POMDP and Q, built once for every policy and seed."""
 
     def __init__(self, cfg: NavigateConfig):
+        from estimation.maze.compare import MazeSetup
+        from learning.pomdp import maze_pomdp, mdp_q
         o = cfg.range_outliers
         self.setup = MazeSetup(cfg.layout, slip=cfg.slip,
                                noise=dict(sigma_hit=cfg.range_sigma, p_short=o, p_max=o, p_rand=o),
@@ -144,9 +143,18 @@ class World:
 
 def make_policies(cfg: NavigateConfig, world: World) -> tuple[dict, dict]:
     """``{name: policy}`` (``oracle`` is None: it acts on the true cell) and what building them cost."""
-    from learning import load_agent
-    from sim.discretize import MazeCells
     import gymnasium as gym
+
+    from learning import load_agent
+    from learning.belief_policies import (
+        QMDP,
+        AlphaPolicy,
+        Dual,
+        MostLikelyState,
+        Voting,
+    )
+    from learning.pbvi import pbvi
+    from sim.discretize import MazeCells
     out, cost = {}, {}
     for name in cfg.policies:
         t0 = time.perf_counter()
@@ -185,6 +193,8 @@ def _observe(model, b: np.ndarray, z: int) -> np.ndarray:
 
 def run_episode(cfg: NavigateConfig, world: World, name: str, policy, seed: int) -> Episode:
     """``policy`` (None: the oracle) from seed ``seed``'s start until the goal or ``max_steps``."""
+    from estimation.maze.mcl import KLD, MCL
+    from sim.maze_model import read_symbol
     lay, model, env = world.lay, world.model, world.setup.env
     rng = np.random.default_rng(seed)
     start = world.starts[int(rng.integers(len(world.starts)))]
@@ -310,6 +320,13 @@ def compare(cfg: NavigateConfig, world: World, policies: dict, *, on_seed=None, 
 def run(cfg: NavigateConfig, *, out: Path, stem: str, progress: bool = False, metadata: dict | None = None):
     """Compare the policies; record to ``out/stem.rrd``, the table to ``stem.csv`` and ``stem.json``.
     Each seed is recorded as soon as every policy has run from it; Ctrl-C keeps the finished seeds."""
+    from estimation.cart.compare import write_rows
+    from learning.pomdp import MAZE_ACTIONS
+    from learning.record import log_navigation_summary, log_navigation_walk
+    from sim.recording import Recorder, claim_path
+
+    from .blueprints import of_config
+    from .reports import log_report
     world = World(cfg)
     policies, cost = make_policies(cfg, world)  # a bad agent file fails before any file is created
     rrd = claim_path(out, stem, ".rrd", also=(".csv", ".json"))

@@ -8,9 +8,12 @@ import sys
 import time
 
 import numpy as np
+import procs
 import pytest
 
-import procs
+import estimation.cart.compare as cart_compare
+import estimation.cart.sysid as sysid
+import estimation.maze.compare as maze_compare
 from sim.recording import RecordingError, read_recording
 from testbed import estimate, identify, localize
 from testbed.interrupt import Interrupted
@@ -43,7 +46,7 @@ def _rows(path):
 def test_localize_keeps_the_finished_walks(tmp_path, monkeypatch):
     cfg = localize.LocalizeConfig(layout="grid3x3", seeds=4, steps=6, particles="300", methods=["mcl", "hmm"],
                                   record_seeds=4)
-    _stop_after(localize, "compare", "on_walk", 2, monkeypatch)
+    _stop_after(maze_compare, "compare", "on_walk", 2, monkeypatch)  # what localize runs
     with pytest.raises(Interrupted, match="after 2 of 4 seeds") as info:
         localize.run(cfg, out=tmp_path, stem="loc")
     assert "| mcl |" in info.value.report and "2 of 4 seeds" in info.value.report
@@ -68,7 +71,7 @@ def test_localize_stopped_before_any_walk_cannot_be_verified(tmp_path, monkeypat
 
     def stop_now(*a, **kw):
         raise KeyboardInterrupt
-    monkeypatch.setattr(localize, "compare", stop_now)
+    monkeypatch.setattr(maze_compare, "compare", stop_now)
     with pytest.raises(Interrupted, match="before the first of 3 walks"):
         localize.run(cfg, out=tmp_path, stem="none")
     assert not (tmp_path / "none.csv").exists()
@@ -79,7 +82,7 @@ def test_localize_stopped_before_any_walk_cannot_be_verified(tmp_path, monkeypat
 
 def test_identify_keeps_the_chain_so_far(tmp_path, monkeypatch):
     cfg = identify.IdentifyConfig(steps=40, samples=500, burn_in=50)
-    _stop_after(identify, "identify", "on_chunk", 3, monkeypatch)
+    _stop_after(sysid, "identify", "on_chunk", 3, monkeypatch)
     with pytest.raises(Interrupted, match="after 300 of 500 samples") as info:
         identify.run(cfg, out=tmp_path, stem="id")
     assert "first 300 of 500" in info.value.report
@@ -99,7 +102,7 @@ def test_identify_keeps_the_chain_so_far(tmp_path, monkeypatch):
 def test_estimate_keeps_the_finished_runs(tmp_path, monkeypatch):
     cfg = estimate.EstimateConfig(scenarios=["gaussian", "outliers"], filters=["kf", "pf"], particles=[200],
                                   seeds=3, steps=30)
-    _stop_after(estimate, "compare", "on_run", 4, monkeypatch)
+    _stop_after(cart_compare, "compare", "on_run", 4, monkeypatch)
     with pytest.raises(Interrupted, match="after 4 of 6 runs"):
         estimate.run(cfg, out=tmp_path, stem="est")
     rec = read_recording(tmp_path / "est.rrd")

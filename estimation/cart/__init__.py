@@ -20,7 +20,18 @@ Example::
     print(markdown_table(res.rows))
 """
 
-from .model import SCENARIOS, CartProblem, CartRun, LinearCart, Scenario, cart_mass_damping, get_scenario, linear_cart
+from .scenarios import SCENARIOS, Scenario, get_scenario
+
+_MODEL = ("CartProblem", "CartRun", "LinearCart", "cart_mass_damping", "linear_cart")
+
+
+def __getattr__(name: str):
+    # the model's names load MuJoCo: only when asked for, so that the scenarios' names stay light
+    if name in _MODEL:
+        from . import model
+        return getattr(model, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = ["SCENARIOS", "CartProblem", "CartRun", "LinearCart", "Scenario", "cart_mass_damping", "get_scenario",
            "linear_cart"]

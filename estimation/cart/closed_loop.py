@@ -29,23 +29,10 @@ import numpy as np
 
 import sim  # noqa: F401  (registers the environments)
 
-from .model import CartProblem
-from .compare import FILTERS, applicable, filter_for
 from ..smoothing import FixedLag
-
-ESTIMATORS = ("truth", *FILTERS)
-
-
-def parse_estimator(name: str) -> tuple[str, int]:
-    """``(base, lag)``: ``lag:5`` → ``("pf", 5)``; every other name has lag 0."""
-    if name.startswith("lag:"):
-        tail = name[4:]
-        if not tail.isdigit() or not 1 <= int(tail) <= 1000:
-            raise ValueError(f"estimator {name!r}: the lag must be an integer in [1, 1000] (lag:5)")
-        return "pf", int(tail)
-    if name not in ESTIMATORS:
-        raise ValueError(f"estimator must be one of {', '.join(ESTIMATORS)} or lag:L, got {name!r}")
-    return name, 0
+from .compare import applicable, filter_for
+from .model import CartProblem
+from .scenarios import ESTIMATORS, parse_estimator  # noqa: F401  (the loop's names, as before)
 
 
 @dataclass

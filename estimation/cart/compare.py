@@ -33,9 +33,9 @@ import numpy as np
 from tqdm import tqdm
 
 from ..filters import BASELINES, Filter, innovation_stats, particle
-from .model import CartProblem, CartRun, Scenario, get_scenario
+from .model import CartProblem, CartRun, get_scenario
+from .scenarios import FILTERS, applicable
 
-FILTERS = ("kf", "ekf", "ukf", "pf", "apf")
 PARTICLE_FILTERS = ("pf", "apf")
 
 
@@ -56,11 +56,6 @@ def filter_for(name: str, problem: CartProblem, x0: np.ndarray, P0: np.ndarray, 
     if name not in BASELINES:
         raise ValueError(f"filter must be one of {list(FILTERS)}, got {name!r}")
     return BASELINES[name](problem.assumed, problem.sensor, problem.Q, x0, P0)
-
-
-def applicable(name: str, scenario: str | Scenario) -> bool:
-    """The linear KF needs a linear sensor; the others take any."""
-    return name != "kf" or get_scenario(scenario).sensor in ("gaussian", "outliers")
 
 
 @dataclass

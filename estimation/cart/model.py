@@ -24,7 +24,7 @@ MuJoCo (``mujoco.rollout``, one batch over the seeds), the readings from
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import mujoco.rollout
@@ -32,6 +32,8 @@ import numpy as np
 
 from sim.sensors import make_sensor
 from sim.worlds import load_model, model_path
+
+from .scenarios import SCENARIOS, Scenario, get_scenario  # noqa: F401  (the model's names, as before)
 
 
 @dataclass(frozen=True)
@@ -73,46 +75,6 @@ def linear_cart(model: mujoco.MjModel, frame_skip: int, *, damping: float | None
     for _ in range(frame_skip):
         F, G = A @ F, A @ G + B
     return LinearCart(F, G, h * frame_skip, m, b)
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """One estimation problem on the cart; every field has a sensible default."""
-
-    name: str
-    sensor: str = "gaussian"
-    sensor_kwargs: dict = field(default_factory=dict)
-    damping_factor: float = 1.0  # the filters assume damping × this factor
-    steps: int = 200
-    frame_skip: int = 5
-    control_amplitude: float = 2.0  # N, the known input u_k = A cos(2π t / period)
-    control_period: float = 4.0  # s
-    disturbance_std: float = 0.5  # N
-    x0_std: tuple[float, float] = (0.1, 0.1)  # prior std of position and velocity (mean 0)
-
-    def __post_init__(self):
-        for name in ("steps", "frame_skip"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"scenario {self.name!r}: {name} must be >= 1, got {getattr(self, name)}")
-
-
-SCENARIOS = {
-    # σ comes from the position sensor's noise attribute in models/cart.xml (0.05 m)
-    "gaussian": Scenario("gaussian", "gaussian"),
-    "outliers": Scenario("outliers", "outliers", {"p_outlier": 0.08, "low": -4.0, "high": 4.0}),
-    # The beacon stands 0.3 m off the rail at x = 0.2 (models/cart.xml) and the start is uncertain (0.5 m):
-    # the range alone cannot tell which side of the beacon the cart is on.
-    "range": Scenario("range", "beacon", x0_std=(0.5, 0.1)),
-    "mismatch": Scenario("mismatch", "gaussian", damping_factor=4.0),
-}
-
-
-def get_scenario(name: str | Scenario) -> Scenario:
-    if isinstance(name, Scenario):
-        return name
-    if name not in SCENARIOS:
-        raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}, got {name!r}")
-    return SCENARIOS[name]
 
 
 @dataclass

@@ -18,3 +18,10 @@ Example::
     res = compare(MazeSetup("grid3x3"), ["mcl", "hmm"], range(2), steps=10, global_=True)
     print(markdown_table(res.rows()))
 """
+
+# The names a command's options offer, here where importing them loads nothing (the harness
+# imports gymnasium and the layouts)
+#: the localisers :func:`estimation.maze.compare.compare` runs
+METHODS = ("mcl", "hmm", "ukf")
+#: MCL's range models (:mod:`estimation.maze.range_models`)
+SENSOR_MODELS = ("beam", "likelihood-field")

@@ -42,12 +42,11 @@ from typing import Callable
 
 import numpy as np
 
+from . import METHODS
 from .localize import read_symbol, sensor_matrix, transition_matrix
 from .mcl import KLD, MCL, MotionModel, Recovery, sample_motion
 from .problem import MazeSetup, Walk, walk  # the problem, as the harness takes it
 from .range_models import beam_angles
-
-METHODS = ("mcl", "hmm", "ukf")
 
 
 def wrap(a):
@@ -231,7 +230,6 @@ def score(w: Walk, track: Track, *, tail: int = 10, within: int = 40) -> Score:
         out.recovered = bool(back is not None and back - w.kidnap <= within and success)
         out.recovery = back - w.kidnap if back is not None else None
     return out
-
 
 
 @dataclass

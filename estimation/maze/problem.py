@@ -21,9 +21,8 @@ import numpy as np
 from sim.layouts import load_layout
 from sim.range_noise import BeamNoise
 
+from . import SENSOR_MODELS
 from .range_models import BeamModel, LikelihoodField, RangeTable, WallMap
-
-SENSOR_MODELS = ("beam", "likelihood-field")
 
 
 @dataclass

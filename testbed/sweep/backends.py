@@ -82,10 +82,16 @@ PRELOAD = ("numpy", "mujoco", "gymnasium", "rerun", "sim", "sim.recording", "tes
 
 
 def preload(experiment: str | None) -> list[str]:
-    """:data:`PRELOAD` and the experiment's own module: a learn sweep's server imports no estimator
-    (nor scipy), which took it 2 s before its first worker; None: every experiment's."""
+    """:data:`PRELOAD`, the experiment's own module and what its run imports (its ``RUNS_WITH``):
+    a learn sweep's server imports no estimator (nor scipy), which took it 2 s before its first
+    worker; None: every experiment's."""
+    import importlib
+
     from ..experiments import EXPERIMENTS, module_of
-    return [*PRELOAD, *(module_of(e) for e in ([experiment] if experiment else EXPERIMENTS))]
+    out = list(PRELOAD)
+    for e in [experiment] if experiment else EXPERIMENTS:
+        out += [module_of(e), *importlib.import_module(module_of(e)).RUNS_WITH]
+    return list(dict.fromkeys(out))
 
 
 def pool_context(experiment: str | None = None):
