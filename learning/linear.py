@@ -20,9 +20,11 @@ SARSA(λ) keeps a trace z of every weight: z ← γλ z, then z[F(s), a] = 1 (re
 
     δ = r + γ Q' − Q,   z ← γλ z + (1 − α γ λ zᵀx) x,   w ← w + α (δ + Q − Q_old) z − α (Q − Q_old) x
 
-Traces start at zero each episode and a terminal state's values are 0. With one tiling over
-a grid, linear SARSA is tabular SARSA on that grid, bit for bit (tested). All randomness is
-the agent's own Generator, drawn exactly as the tabular agents draw it.
+A feature that two tilings share (a full hash table's collision) is in F(s) twice: it counts
+twice in Q and, Q's gradient being x, its weight moves twice (and its trace grows twice when
+accumulating). Traces start at zero each episode and a terminal state's values are 0. With
+one tiling over a grid, linear SARSA is tabular SARSA on that grid, bit for bit (tested). All
+randomness is the agent's own Generator, drawn exactly as the tabular agents draw it.
 
     from learning.linear import LinearSARSALambda
     agent = LinearSARSALambda(coder.n_features, 3, n_tilings=8, alpha=0.5, gamma=1.0, lam=0.9,
@@ -50,6 +52,8 @@ class LinearAgent(TabularAgent):
         if not (isinstance(alpha, (int, float)) and 0.0 < alpha <= float(n_tilings)):
             raise ValueError(f"alpha must be in (0, {n_tilings}] (the step of the whole estimate; each of the "
                              f"{n_tilings} active weights moves by alpha/{n_tilings}), got {alpha!r}")
+        if kwargs.get("omega") is not None:  # the base would keep it, and the updates never read it
+            raise ValueError(f"omega: the linear agents use a constant alpha, got omega={kwargs['omega']!r}")
         # the base checks alpha in (0, 1]: give it the weight step, then keep the step of the estimate
         super().__init__(n_features, n_actions, alpha=min(1.0, float(alpha)), gamma=gamma, policy=policy,
                          q_init=q_init / n_tilings, seed=seed, **kwargs)
@@ -78,7 +82,7 @@ class LinearSARSA(LinearAgent):
 
     def update(self, s, a, r, s2, a2, terminated, truncated, mask=None):
         target = r if terminated else r + self.gamma * self._q(s2, a2)
-        self.q[s, a] += self.step * (target - self._q(s, a))
+        np.add.at(self.q, (s, a), self.step * (target - self._q(s, a)))  # a feature active twice moves twice
 
 
 class LinearQLearning(LinearAgent):
@@ -88,7 +92,7 @@ class LinearQLearning(LinearAgent):
 
     def update(self, s, a, r, s2, a2, terminated, truncated, mask=None):
         target = r if terminated else r + self.gamma * self._max(s2, mask)
-        self.q[s, a] += self.step * (target - self._q(s, a))
+        np.add.at(self.q, (s, a), self.step * (target - self._q(s, a)))
 
 
 class LinearExpectedSARSA(LinearAgent):
@@ -102,7 +106,7 @@ class LinearExpectedSARSA(LinearAgent):
         else:
             v = self.values(s2)
             target = r + self.gamma * float(self.policy.probs(v, mask) @ v)
-        self.q[s, a] += self.step * (target - self._q(s, a))
+        np.add.at(self.q, (s, a), self.step * (target - self._q(s, a)))
 
 
 TRACES = ("replacing", "accumulating")
@@ -169,11 +173,11 @@ class LinearTrueOnlineSARSALambda(LinearAgent):
         Q = self._q(s, a)
         Q2 = 0.0 if terminated else self._q(s2, a2)
         delta = r + g * Q2 - Q
-        zx = float(z[s, a].sum())  # zᵀx for the binary x of (s, a)
+        zx = float(z[s, a].sum())  # zᵀx for the x of (s, a): 1 per active feature, 2 if active twice
         z *= g * lam
-        z[s, a] += 1.0 - al * g * lam * zx
+        np.add.at(z, (s, a), 1.0 - al * g * lam * zx)  # + (1 − αγλ zᵀx) x, a repeated feature twice
         self.q += (al * (delta + Q - self.q_old)) * z
-        self.q[s, a] -= al * (Q - self.q_old)
+        np.add.at(self.q, (s, a), -al * (Q - self.q_old))
         self.q_old = Q2
         if terminated or truncated:
             z[:] = 0.0
