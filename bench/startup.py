@@ -6,7 +6,7 @@ Each command runs in a fresh interpreter (``python -m testbed.cli …``, as the 
 script does), from a warm disk cache (one untimed run first), ``--repeats`` times interleaved;
 the median is reported beside the interpreter's own start-up (``python -c pass``) measured in
 the same run. Targets (issue 25): ``testbed --help``, ``testbed learn --help`` and a usage
-error each ≤ 0.3 s.
+error each ≤ 0.3 s; every other command's help is timed too.
 """
 
 from __future__ import annotations
@@ -24,7 +24,9 @@ COMMANDS = {
     "testbed --help": ["-m", "testbed.cli", "--help"],
     "testbed learn --help": ["-m", "testbed.cli", "learn", "--help"],
     "testbed learn --alpha x (usage error)": ["-m", "testbed.cli", "learn", "--alpha", "x"],
-    "testbed estimate --help": ["-m", "testbed.cli", "estimate", "--help"],
+    **{f"testbed {c} --help": ["-m", "testbed.cli", c, "--help"]
+       for c in ("estimate", "localize", "identify", "navigate", "control", "sweep", "video")},
+    "testbed estimate --filters bogus (usage error)": ["-m", "testbed.cli", "estimate", "--filters", "bogus"],
     "testbed worlds": ["-m", "testbed.cli", "worlds"],
 }
 

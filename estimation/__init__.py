@@ -27,6 +27,14 @@ Recommended import::
 """
 
 from . import resampling
-from .particle_filter import ParticleFilter
+
+
+def __getattr__(name: str):
+    # the filter imports numba (0.2-0.3 s): only when asked for, so that the package's light names
+    # (the resampling schemes, the cart's scenarios) load without it
+    if name == "ParticleFilter":
+        from .particle_filter import ParticleFilter
+        return ParticleFilter
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 __all__ = ["ParticleFilter", "resampling"]

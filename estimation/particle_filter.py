@@ -50,34 +50,19 @@ Example::
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
 
+import numba
 import numpy as np
 
 from .resampling import get_scheme, systematic
 
 
-def _compiled(fn: Callable) -> Callable:
-    """``numba.njit(fn)``, compiled (or loaded from numba's cache) on the first call: importing
-    numba takes 0.2–0.3 s, which a process that makes no filter should not pay."""
-    jitted = None
-
-    @functools.wraps(fn)
-    def call(*args):
-        nonlocal jitted
-        if jitted is None:
-            import numba
-            jitted = numba.njit(cache=True, nogil=True)(fn)
-        return jitted(*args)
-    return call
-
-
 # Two loops compiled with numba, each one pass over the cloud where numpy takes several. Every
 # operation in them is exactly rounded (IEEE +, −, ×, ÷, ceil; the cumulative sum adds in order,
 # as numpy's cumsum does), so they give numpy's results bit for bit (tested).
-@_compiled
+@numba.njit(cache=True, nogil=True)
 def _centre(p: np.ndarray, x: np.ndarray, w: np.ndarray, dT: np.ndarray, dwT: np.ndarray) -> None:
     """dT[j, i] = p[i, j] − x[j] and dwT[j, i] = dT[j, i] · w[i]: the covariance's two factors.
     Two dimensions a pass: four output streams keep the memory busy where numpy's three passes
@@ -96,7 +81,7 @@ def _centre(p: np.ndarray, x: np.ndarray, w: np.ndarray, dT: np.ndarray, dwT: np
             dT[j, i], dwT[j, i] = v, v * w[i]
 
 
-@_compiled
+@numba.njit(cache=True, nogil=True)
 def _systematic_into(W: np.ndarray, u: float, cdf: np.ndarray, marks: np.ndarray, idx: np.ndarray) -> np.ndarray:
     """Systematic resampling's indices into ``idx``: with n_i = ceil(N·c_i − U) the draws below the
     normalised cdf c_i, draw k goes to #{i < N−1 : n_i ≤ k}: a mark at each n_i, then their running

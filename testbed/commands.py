@@ -153,10 +153,9 @@ def _run_learn(args) -> int:
 
 # -- estimate ----------------------------------------------------------------------------------
 def _run_estimate(args) -> int:
-    from estimation.cart.compare import markdown_table
-
     from . import estimate
-    cfg = _config(args, estimate.EstimateConfig)
+    cfg = _config(args, estimate.EstimateConfig)  # a usage error before the estimators load
+    from estimation.cart.compare import markdown_table
     result, rrd, table = estimate.run(cfg, out=args.out, stem=f"estimate-{stamp()}", progress=progress_on(args))
     print(markdown_table(result.rows))
     print(f"table {table}   recording {rrd}")
@@ -166,10 +165,9 @@ def _run_estimate(args) -> int:
 
 # -- localize ----------------------------------------------------------------------------------
 def _run_localize(args) -> int:
-    from estimation.maze.compare import markdown_table as markdown_table_localize
-
     from . import localize
-    cfg = _config(args, localize.LocalizeConfig)
+    cfg = _config(args, localize.LocalizeConfig)  # a usage error before the localisers load
+    from estimation.maze.compare import markdown_table as markdown_table_localize
     results, rows, rrd = localize.run(cfg, out=args.out, stem=f"localize-{stamp()}", progress=progress_on(args))
     print(localize.describe(cfg) + "\n")
     print(markdown_table_localize(rows))

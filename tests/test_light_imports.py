@@ -17,9 +17,10 @@ COMMANDS = ("learn", "estimate", "localize", "identify", "navigate", "control", 
             "replay", "plot", "diff", "view", "worlds", "demo")
 
 
-def _imported_by_help(command: str) -> set[str]:
+def _imported_by_help(command: str, *argv: str) -> set[str]:
+    args = [command, *(argv or ("--help",))]
     code = ("import sys\nfrom testbed.cli import main\n"
-            f"try:\n    main([{command!r}, '--help'])\nexcept SystemExit:\n    pass\n"
+            f"try:\n    main({args!r})\nexcept SystemExit:\n    pass\n"
             "print(' '.join(sorted({m.split('.')[0] for m in sys.modules})))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
     return set(out.stdout.strip().splitlines()[-1].split())
@@ -38,6 +39,13 @@ def test_no_command_help_imports_a_heavy_library():
         loaded = _imported_by_help(command) & set(HEAVY)
         allowed = {"gymnasium"} if command == "learn" else set()
         assert loaded <= allowed, f"testbed {command} --help imports {sorted(loaded - allowed)}"
+
+
+@pytest.mark.parametrize("argv", [("estimate", "--filters", "bogus"), ("localize", "--methods", "bogus"),
+                                  ("control", "--estimators", "bogus"), ("navigate", "--belief", "bogus"),
+                                  ("identify", "--steps", "x")])
+def test_a_usage_error_imports_no_heavy_library(argv):
+    assert not _imported_by_help(*argv) & set(HEAVY), f"testbed {' '.join(argv)}"
 
 
 def _run_time_imports(module: str) -> set[str]:
