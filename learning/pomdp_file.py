@@ -94,13 +94,13 @@ class _Reader:
             return list(range(len(names)))
         if tok in self.index[kind]:
             return [self.index[kind][tok]]
-        if tok.isdigit() and int(tok) < len(names):
+        if tok.isdecimal() and int(tok) < len(names):
             return [int(tok)]
         raise self.fail(line, f"not one of the {len(names)} {kind}", tok)
 
     def declare(self, st: _Statement) -> list[str]:
         toks = [t for t, _ in st.tokens]
-        if len(toks) == 1 and toks[0].isdigit():
+        if len(toks) == 1 and toks[0].isdecimal():
             if int(toks[0]) < 1:
                 raise self.fail(st.line, f"{st.keyword}: need at least one", toks[0])
             return [str(i) for i in range(int(toks[0]))]
@@ -152,7 +152,7 @@ class _Reader:
                 where = f"line {lines[kind][a, s]}" if lines[kind][a, s] else "never set"
                 raise PomdpFileError(
                     f"{self.path}:{lines[kind][a, s] or 0}: {kind}: {self.names['actions'][a]} : "
-                    f"{self.names['states'][s]}: the probabilities over each {end} sum to {sums[a, s]:.6g}, "
+                    f"{self.names['states'][s]}: the probabilities over each {end} sum to {sums[a, s]:.10g}, "
                     f"not 1 (row {where})")
         R = sign * np.einsum("ast,atz,astz->as", T, O, R4)
         return POMDP(T, O, R, gamma, start, states=self.names["states"], actions=self.names["actions"],
@@ -176,8 +176,11 @@ class _Reader:
             if len(toks) != S:
                 raise self.fail(st.line, f"start: expected {S} probabilities, got {len(toks)}")
             b = np.array([self.number(*t) for t in toks])
-            if (b < 0).any() or abs(b.sum() - 1.0) > ROW_TOLERANCE:
-                raise self.fail(st.line, f"start: the probabilities sum to {b.sum():.6g}, not 1")
+            if (b < 0).any():
+                k = int(np.argmax(b < 0))
+                raise self.fail(toks[k][1], "start: a probability must be >= 0", toks[k][0])
+            if abs(b.sum() - 1.0) > ROW_TOLERANCE:
+                raise self.fail(st.line, f"start: the probabilities sum to {b.sum():.10g}, not 1")
             return b
         chosen = np.zeros(S, dtype=bool)
         for t in toks:
@@ -198,7 +201,7 @@ class _Reader:
             else:
                 cur.append((t, n))
         segments.append(cur)
-        if len(segments) > len(kinds) or not segments[0]:
+        if len(segments) > len(kinds):
             raise self.fail(st.line, f"{st.keyword}: expected at most {len(kinds)} fields separated by ':'")
         fields = []
         for i, seg in enumerate(segments):
