@@ -1,7 +1,9 @@
 """The cart on its rail, tracked by noisy sensors: the estimation problem and what is done on it.
 
+- :mod:`~estimation.cart.scenarios` — the scenarios (a)–(d) and which estimators apply to each,
+  names and settings only (nothing heavy is imported: a command's ``--help`` names them);
 - :mod:`~estimation.cart.model` — the cart's exact linear model (``x' = F x + G u``, from
-  MuJoCo's implicit damping) and the seeded scenarios (a)–(d), the truth from ``mujoco.rollout``;
+  MuJoCo's implicit damping) and a scenario's seeded runs, the truth from ``mujoco.rollout``;
 - :mod:`~estimation.cart.compare` — the filter harness: every (scenario, filter, N) on every
   seed, RMSE, NEES, NIS, time and log-likelihood against MuJoCo's ground truth;
 - :mod:`~estimation.cart.sysid` — the damping and the sensor noise identified by MCMC;
