@@ -79,7 +79,7 @@ class POMDP:
             bad = np.argwhere(np.abs(sums - 1.0) > ROW_TOLERANCE)
             if len(bad):
                 a, s = map(int, bad[0])
-                raise ValueError(f"{name}[{a}, {s}, :] sums to {sums[a, s]:.6g}, not 1")
+                raise ValueError(f"{name}[{a}, {s}, :] sums to {sums[a, s]:.10g}, not 1")
         if not np.all(np.isfinite(R)):
             raise ValueError("R must be finite")
         if not 0.0 <= float(self.gamma) <= 1.0:

@@ -67,6 +67,7 @@ TESTS = {
     "learning/record.py": ["tests/test_recording.py", "tests/test_verify.py"],
     "learning/linear.py": ["tests/test_tiles.py", "tests/test_linear_agents.py"],
     "learning/pomdp_file.py": ["tests/test_pomdp.py", "tests/test_pomdp_file.py"],
+    "learning/pomdp.py": ["tests/test_pomdp.py", "tests/test_pomdp_model.py"],
     "estimation/resampling.py": ["tests/test_resampling.py", "tests/test_estimation.py"],
     "estimation/particle_filter.py": ["tests/test_estimation.py", "tests/test_filters.py", "tests/test_pf_ancestry.py",
                                       "tests/test_particle_filter.py", "tests/test_inputs.py", "tests/test_behaviour.py",
