@@ -86,7 +86,7 @@ TESTS = {
     "estimation/cart/compare.py": ["tests/test_estimation.py", "tests/test_smoothing.py"],
     "estimation/cart/sysid.py": ["tests/test_mcmc.py"],
     "estimation/maze/mcl.py": ["tests/test_mcl.py"],
-    "estimation/maze/range_models.py": ["tests/test_range_models.py"],
+    "estimation/maze/range_models.py": ["tests/test_range_models.py", "tests/test_range_models_mutants.py"],
     "estimation/maze/compare.py": ["tests/test_maze_compare.py"],
     "estimation/maze/problem.py": ["tests/test_maze_compare.py", "tests/test_interrupt.py"],
     "estimation/maze/localize.py": ["tests/test_hmm.py"],
