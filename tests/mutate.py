@@ -99,7 +99,7 @@ TESTS = {
     "testbed/sweep/store.py": ["tests/test_sweep.py"],
     "testbed/sweep/aggregate.py": ["tests/test_sweep.py"],
     "testbed/sweep/summary.py": ["tests/test_sweep.py"],
-    "testbed/sweep/backends.py": ["tests/test_sweep.py"],
+    "testbed/sweep/backends.py": ["tests/test_sweep.py", "tests/test_sweep_backends.py"],
     "testbed/interrupt.py": ["tests/test_interrupt.py", "tests/test_interrupt_unit.py",
                             "tests/test_cli.py::test_interrupted_learn_keeps_recording_and_agent"],
     "testbed/record_video.py": ["tests/test_record_video.py", "tests/test_video.py"],
@@ -108,7 +108,7 @@ TESTS = {
 #: mutmut's process_isolation for modules whose tests are not fork-safe: mutmut forks each mutant's
 #: run from its main process, which has run the suite (rerun's threads, the renderer's pipes); a
 #: test that records and renders there hangs until mutmut times it out, a spurious "timeout"
-ISOLATION = {"testbed/record_video.py": "forkserver"}
+ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py": "forkserver"}
 
 COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]
 
