@@ -165,8 +165,10 @@ def _stop(pool) -> None:
 def _execute_pool(jobs: list[dict], workers: int, done) -> None:
     """The cells on ``workers`` processes. Until the first worker is up (the forkserver's imports,
     about 0.6 s here), the driver, which has loaded everything already, runs cells itself: a sweep
-    smaller than the pool's start-up runs as fast as serially, a larger one hands over to the
-    pool, with no estimate of the work needed. The hand-over does not wait for the driver's cell:
+    smaller than the pool's start-up has its rows as fast as serially (the call still returns only
+    once that start-up has ended: the executor's first ``submit`` holds its lock until then, and
+    its shutdown waits for it), a larger one hands over to the pool, with no estimate of the work
+    needed. The hand-over does not wait for the driver's cell:
     the moment a worker is up, a thread gives the pool its first cells, and the driver takes no
     more once it has finished the one it was running. Which process ran a cell changes nothing
     in its row."""
