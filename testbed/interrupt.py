@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 from contextlib import contextmanager
 
@@ -30,17 +31,41 @@ def _in_finaliser(frame) -> bool:
     return False
 
 
+def _retry(signum: int) -> None:
+    timer = threading.Timer(RETRY_S, signal.raise_signal, (signum,))
+    timer.daemon = True
+    timer.start()
+
+
+#: the signal :func:`stop` raised last, for the unraisable hook to raise again
+_last = [signal.SIGINT]
+
+
+def _retrying(hook):
+    """``sys.unraisablehook`` that also raises the last signal again when the exception Python
+    drops is the KeyboardInterrupt :func:`stop` raised (in a callback :func:`_in_finaliser` cannot
+    tell: a plain ``weakref.ref`` callback, as numba's registry runs)."""
+    def unraisable(info):
+        if isinstance(info.exc_value, KeyboardInterrupt):
+            _retry(_last[0])
+        hook(info)
+    unraisable.testbed_retry = True
+    return unraisable
+
+
 def stop(signum: int, frame) -> None:
     """The command's handler of Ctrl-C and SIGTERM: ``KeyboardInterrupt``, so that open recordings
     are closed on the way out. Python prints and drops an exception raised inside a finaliser
-    (an object's ``__del__``, a ``weakref.finalize`` callback: rerun's recording stream flushes in
-    one), and the run would go on as if no key had been pressed; a signal that lands there is
-    raised again :data:`RETRY_S` later, outside it."""
+    (an object's ``__del__``, a ``weakref`` callback: rerun's recording stream flushes in one), and
+    the run would go on as if no key had been pressed; a signal that lands there is raised again
+    :data:`RETRY_S` later, outside it: at once where the frame shows a finaliser, and through
+    ``sys.unraisablehook`` where it does not."""
     if _in_finaliser(frame):
-        timer = threading.Timer(RETRY_S, signal.raise_signal, (signum,))
-        timer.daemon = True
-        timer.start()
+        _retry(signum)
         return
+    _last[0] = signum
+    if not getattr(sys.unraisablehook, "testbed_retry", False):
+        sys.unraisablehook = _retrying(sys.unraisablehook)
     raise KeyboardInterrupt
 
 

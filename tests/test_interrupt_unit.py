@@ -190,3 +190,33 @@ def test_interrupted_is_a_keyboard_interrupt_with_its_message_and_report():
     exc = Interrupted("interrupted after 2 of 4 seeds", report="| mcl |")
     assert isinstance(exc, KeyboardInterrupt) and str(exc) == "interrupted after 2 of 4 seeds"
     assert exc.report == "| mcl |" and Interrupted("x").report is None
+
+
+def test_a_signal_dropped_in_a_plain_weakref_callback_is_raised_again():
+    """A ``weakref.ref`` callback shows no finaliser in its frames: the KeyboardInterrupt raised in it
+    is dropped by Python, and the unraisable hook that stop installs raises the signal again."""
+    import weakref
+
+    from testbed.interrupt import RETRY_S, stop
+
+    class Thing:
+        pass
+
+    old_hook = sys.unraisablehook
+    old = signal.signal(signal.SIGINT, stop)
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            try:
+                stop(signal.SIGINT, sys._getframe())  # the hook goes in with the first Ctrl-C
+            except KeyboardInterrupt:
+                pass
+            thing = Thing()
+            ref = weakref.ref(thing, lambda r: stop(signal.SIGINT, sys._getframe()))
+            del thing  # the callback raises; Python prints the exception and drops it
+            assert ref() is None
+            deadline = time.monotonic() + 20 * RETRY_S
+            while time.monotonic() < deadline:
+                time.sleep(0.005)
+    finally:
+        signal.signal(signal.SIGINT, old)
+        sys.unraisablehook = old_hook
