@@ -91,7 +91,7 @@ TESTS = {
     "estimation/maze/problem.py": ["tests/test_maze_compare.py", "tests/test_interrupt.py"],
     "estimation/maze/localize.py": ["tests/test_hmm.py"],
     "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py"],
-    "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py"],
+    "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py", "tests/test_config_mutants.py"],
     "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
     "testbed/sweep/spec.py": ["tests/test_sweep.py"],
     "testbed/sweep/grid.py": ["tests/test_sweep.py"],
