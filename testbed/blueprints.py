@@ -212,7 +212,8 @@ def of_config(kind: str, cfg) -> rrb.Blueprint:
     """The layout of a run of ``kind`` with config ``cfg``: what it shows first is the run's own
     first seed and first scenario, and its views are named by the filters' labels as recorded."""
     if kind == "estimate":
-        from estimation.cart.compare import PARTICLE_FILTERS, applicable
+        from estimation.cart.compare import PARTICLE_FILTERS
+        from estimation.cart.scenarios import applicable
         from estimation.record import filter_label
         first = cfg.scenarios[0]
         labels = [filter_label(f.upper(), n) for f in cfg.filters if applicable(f, first)

@@ -75,28 +75,22 @@ def test_list_and_dict_defaults_are_fresh_copies():
 
 
 # -- type names and allowed ranges ----------------------------------------------------------------
-def test_type_names():
-    assert C._type_name(F("count").metadata) == "an integer"
-    assert C._type_name(F("rate").metadata) == "a number"
-    assert C._type_name(F("mode").metadata) == "a string"
-    assert C._type_name(F("fast").metadata) == "true or false"
-    assert C._type_name(F("table").metadata) == "a table"
-    assert C._type_name(F("names").metadata) == "a list of strings"
-    assert C._type_name(F("sizes").metadata) == "a list of integers"
-    assert C._type_name(F("weights").metadata) == "a list of numbers"
-    assert C._type_name(F("seed").metadata) == "an integer or none"
+@pytest.mark.parametrize("field, text", [
+    ("count", "an integer"), ("rate", "a number"), ("mode", "a string"), ("fast", "true or false"),
+    ("table", "a table"), ("names", "a list of strings"), ("sizes", "a list of integers"),
+    ("weights", "a list of numbers"), ("seed", "an integer or none")])
+def test_type_names(field, text):
+    assert C._type_name(F(field).metadata) == text
 
 
-def test_allowed_texts():
-    assert C._allowed(F("count").metadata) == "in [1, 10]"
-    assert C._allowed(F("rate").metadata) == "in (0.0, 1.0)"
-    assert C._allowed(F("lo_only").metadata) == ">= 0.0"
-    assert C._allowed(F("lo_open").metadata) == "> 0.0"
-    assert C._allowed(F("hi_only").metadata) == "<= 5"
-    assert C._allowed(F("hi_open").metadata) == "< 5"
-    assert C._allowed(F("mode").metadata) == "one of a, b"
-    assert C._allowed(F("names").metadata) == "one of x, y, z"
-    assert C._allowed(F("fast").metadata) == ""
+@pytest.mark.parametrize("field, text", [
+    ("count", "in [1, 10]"), ("rate", "in (0.0, 1.0)"), ("lo_only", ">= 0.0"), ("lo_open", "> 0.0"),
+    ("hi_only", "<= 5"), ("hi_open", "< 5"), ("mode", "one of a, b"), ("names", "one of x, y, z"), ("fast", "")])
+def test_allowed_texts(field, text):
+    assert C._allowed(F(field).metadata) == text
+
+
+def test_allowed_texts_combined():
     m = dict(F("count").metadata, choices=(1, 2), low_open=True)
     assert C._allowed(m) == "one of 1, 2, in (1, 10]"
     m = dict(F("count").metadata, high_open=True)

@@ -30,9 +30,9 @@ import numpy as np
 import sim  # noqa: F401  (registers the environments)
 
 from ..smoothing import FixedLag
-from .compare import applicable, filter_for
+from .compare import filter_for
 from .model import CartProblem
-from .scenarios import ESTIMATORS, parse_estimator  # noqa: F401  (the loop's names, as before)
+from .scenarios import applicable, parse_estimator
 
 
 @dataclass

@@ -33,8 +33,8 @@ import numpy as np
 from tqdm import tqdm
 
 from ..filters import BASELINES, Filter, innovation_stats, particle
-from .model import CartProblem, CartRun, get_scenario
-from .scenarios import FILTERS, applicable
+from .model import CartProblem, CartRun
+from .scenarios import FILTERS, applicable, get_scenario
 
 PARTICLE_FILTERS = ("pf", "apf")
 

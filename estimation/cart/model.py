@@ -33,7 +33,7 @@ import numpy as np
 from sim.sensors import make_sensor
 from sim.worlds import load_model, model_path
 
-from .scenarios import SCENARIOS, Scenario, get_scenario  # noqa: F401  (the model's names, as before)
+from .scenarios import Scenario, get_scenario
 
 
 @dataclass(frozen=True)
