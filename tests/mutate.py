@@ -93,11 +93,11 @@ TESTS = {
     "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py"],
     "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py", "tests/test_config_mutants.py"],
     "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
-    "testbed/sweep/spec.py": ["tests/test_sweep.py"],
-    "testbed/sweep/grid.py": ["tests/test_sweep.py"],
+    "testbed/sweep/spec.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
+    "testbed/sweep/grid.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/metrics.py": ["tests/test_sweep.py"],
-    "testbed/sweep/store.py": ["tests/test_sweep.py"],
-    "testbed/sweep/aggregate.py": ["tests/test_sweep.py"],
+    "testbed/sweep/store.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
+    "testbed/sweep/aggregate.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/summary.py": ["tests/test_sweep.py"],
     "testbed/sweep/backends.py": ["tests/test_sweep.py", "tests/test_sweep_backends.py"],
     "testbed/interrupt.py": ["tests/test_interrupt.py", "tests/test_interrupt_unit.py",
@@ -108,7 +108,8 @@ TESTS = {
 #: mutmut's process_isolation for modules whose tests are not fork-safe: mutmut forks each mutant's
 #: run from its main process, which has run the suite (rerun's threads, the renderer's pipes); a
 #: test that records and renders there hangs until mutmut times it out, a spurious "timeout"
-ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py": "forkserver"}
+ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py": "forkserver",
+             **{f"testbed/sweep/{m}.py": "forkserver" for m in ("spec", "grid", "aggregate", "store")}}
 
 COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]
 

@@ -96,9 +96,10 @@ def load_spec(path: Path) -> Spec:
     probe = data.get("probe_every", 10)
     if isinstance(probe, bool) or not isinstance(probe, int) or probe < 1:
         raise ConfigError(f"{src}: probe_every = {probe!r}: must be an integer >= 1")
+    for table in ("base", "grid", "random"):
+        if not isinstance(data.get(table, {}), dict):
+            raise ConfigError(f"{src}: [{table}] must be a table of {cls.__name__} options")
     base = data.get("base", {})
-    if not isinstance(base, dict):
-        raise ConfigError(f"{src}: [base] must be a table of {cls.__name__} options")
     for name in base:
         _check_name(cls, name, f"{src}: [base]")
     grid = _flatten(data.get("grid", {}))
@@ -114,7 +115,7 @@ def load_spec(path: Path) -> Spec:
                               "setting (replicates come from seeds)")
     rnd = dict(data.get("random", {}))
     count = rnd.pop("count", 0)
-    if rnd and (isinstance(count, bool) or not isinstance(count, int) or count < 1):
+    if isinstance(count, bool) or not isinstance(count, int) or count < (1 if rnd else 0):
         raise ConfigError(f"{src}: [random] count = {count!r}: must be an integer >= 1")
     rnd = _flatten(rnd)
     for name, d in rnd.items():
