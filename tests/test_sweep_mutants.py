@@ -26,7 +26,7 @@ SET_BY_SWEEP = ("is set by the sweep for each cell (from the master seed and the
 
 def _path(tmp_path, text):
     p = tmp_path / "s.toml"
-    p.write_text(text)
+    p.write_text(text, encoding="utf-8")
     return p
 
 
@@ -373,6 +373,25 @@ def test_cell_config_lays_the_parameters_over_a_copy_of_base():
     assert grid.cell_config(s, grid.Cell({}, 0, "k", "i", 5)) == {**base, "seed": 5}
 
 
+def test_cell_config_leaves_the_spec_and_the_cell_as_they_were(tmp_path):
+    # a whole table swept with one of its keys: each config its own table (every cell ran slip 0.2, the last one
+    # laid over the spec's own table, which sweep.json and the rows then showed)
+    s = _load(tmp_path, 'experiment = "learn"\n[grid]\nenv_kwargs = [{ layout = "grid3x3" }]\n'
+                        '"env_kwargs.slip" = [0.1, 0.2]\n')
+    cs = grid.cells(s)
+    cfgs = [grid.cell_config(s, c) for c in cs]
+    assert [c["env_kwargs"] for c in cfgs] == [{"layout": "grid3x3", "slip": 0.1}, {"layout": "grid3x3", "slip": 0.2}]
+    assert s.grid == {"env_kwargs": [{"layout": "grid3x3"}], "env_kwargs.slip": [0.1, 0.2]}
+    assert [c.params for c in cs] == [{"env_kwargs": {"layout": "grid3x3"}, "env_kwargs.slip": 0.1},
+                                      {"env_kwargs": {"layout": "grid3x3"}, "env_kwargs.slip": 0.2}]
+    r = _load(tmp_path, 'experiment = "learn"\n[random]\ncount = 2\nenv_kwargs = [{ layout = "old_town" }]\n'
+                        '"env_kwargs.slip" = { low = 0.0, high = 0.3 }\n')
+    slips = [d["env_kwargs.slip"] for d in sp._draws(r)]
+    assert [grid.cell_config(r, c)["env_kwargs"] for c in grid.cells(r)] == \
+        [{"layout": "old_town", "slip": slips[0]}, {"layout": "old_town", "slip": slips[1]}]
+    assert r.random == {"env_kwargs": [{"layout": "old_town"}], "env_kwargs.slip": {"low": 0.0, "high": 0.3}}
+
+
 class _Worlds:
     """learn.check_world stood in for: the worlds it was asked to make, and one it cannot."""
 
@@ -400,6 +419,31 @@ def test_check_cells_makes_each_distinct_world_once(monkeypatch, name, values):
     s = sp.Spec("learn", base, {name: values}, {}, 0, [0, 1, 2], 0, 10, "x.toml")
     assert grid.check_cells(s, grid.cells(s)) is None
     assert len(worlds.made) == (1 if name == "alpha" else 2)
+
+
+def test_check_cells_makes_a_world_once_whatever_the_order_of_its_keys(monkeypatch):
+    from testbed import learn
+    worlds = _Worlds()
+    monkeypatch.setattr(learn, "check_world", worlds)
+    # two tables, each with slip then laid over with 0.0: the same world, its keys in two orders
+    s = sp.Spec("learn", {"episodes": 5}, {"env_kwargs": [{"layout": "grid3x3", "slip": 0.1},
+                                                          {"slip": 0.2, "layout": "grid3x3"}],
+                                           "env_kwargs.slip": [0.0]}, {}, 0, [0], 0, 10, "x.toml")
+    cfgs = [grid.cell_config(s, c)["env_kwargs"] for c in grid.cells(s)]
+    assert [list(c) for c in cfgs] == [["layout", "slip"], ["slip", "layout"]] and cfgs[0] == cfgs[1]
+    grid.check_cells(s, grid.cells(s))
+    assert worlds.made == [("testbed/Maze-v0", {"layout": "grid3x3", "slip": 0.0}, "auto", ["q-learning"])]
+
+
+def test_check_cells_builds_each_distinct_config_once(monkeypatch):
+    from testbed import learn
+    monkeypatch.setattr(learn, "check_world", _Worlds())
+    built = []
+    real = grid.from_dict
+    monkeypatch.setattr(grid, "from_dict", lambda cls, data, where: built.append(where) or real(cls, data, where))
+    s = sp.Spec("learn", LEARN, {"alpha": [0.1, 0.5]}, {}, 0, [0, 1, 2], 0, 10, "x.toml")
+    grid.check_cells(s, grid.cells(s))
+    assert built == ["x.toml: cell {'alpha': 0.1}", "x.toml: cell {'alpha': 0.5}"]
 
 
 def test_check_cells_names_the_first_bad_cell(monkeypatch):
@@ -458,6 +502,16 @@ def test_ci_by_hand():
     for v in ([5.0], [5.0, np.nan], [], [np.nan, np.nan]):
         assert math.isnan(agg._ci(np.array(v, dtype=float)))
     assert type(agg._ci(np.array([1.0, 3.0]))) is float
+
+
+def test_one_seed_and_all_nan_metrics_give_nan_without_warnings():
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert math.isnan(agg._ci(np.array([5.0])))
+        (g,) = agg.groups([{"cell": "a", "status": "ok", "x": 1.0, "z": math.nan}], [])
+        assert _nan_free(g) == {"params": {}, "cells": 1, "failed": 0, "x": 1.0, "x_ci": "nan", "z": "nan",
+                                "z_ci": "nan", "_curves": []}
 
 
 def test_groups_by_hand():
@@ -774,3 +828,32 @@ def test_claim_refuses_a_file_or_folder_where_the_sweep_writes(tmp_path, name, f
     path.rmdir() if folder else path.unlink()
     (path.mkdir() if not folder else path.write_text("x"))
     store.claim(s, out)  # each of the right kind is fine
+
+
+@pytest.fixture
+def ascii_locale():
+    """LC_CTYPE set to C, whose encoding is ASCII: a file opened without an encoding cannot hold "→"."""
+    import locale
+    old = locale.setlocale(locale.LC_CTYPE)
+    locale.setlocale(locale.LC_CTYPE, "C")
+    try:
+        if locale.getencoding().lower().replace("-", "") in ("utf8",):
+            pytest.skip("the C locale is UTF-8 here")
+        yield
+    finally:
+        locale.setlocale(locale.LC_CTYPE, old)
+
+
+def test_the_sweeps_files_are_utf8_whatever_the_locale(tmp_path, ascii_locale):
+    s = _claim_spec(tmp_path, 'experiment = "learn"\n[base]\nenv_kwargs = { layout = "S→G" }\n')
+    out = tmp_path / "out"
+    store.claim(s, out)
+    assert json.loads((out / "sweep.json").read_bytes().decode("utf-8")) == s.canonical()
+    store.claim(s, out)  # read back
+    row = {"cell": "c1", "status": "failed", "error": "ValueError: slip → 1.5", "layout": "S→G"}
+    store.save_row(out, row)
+    assert json.loads((out / "cells" / "c1.json").read_bytes().decode("utf-8")) == row
+    (out / "cells" / "c2.json").write_bytes('{"cell": "c2", "status": "ok", "layout": "S→G"}'.encode())
+    assert store.load_rows(out) == {"c1": row, "c2": {"cell": "c2", "status": "ok", "layout": "S→G"}}
+    _, csv_path = store.write_table(out, [row])
+    assert csv_path.read_bytes().decode("utf-8") == "cell,status,error,layout\r\nc1,failed,ValueError: slip → 1.5,S→G\r\n"

@@ -52,7 +52,7 @@ def cells(spec: Spec) -> list[Cell]:
 def cell_config(spec: Spec, cell: Cell) -> dict:
     """The experiment's config, as a dict, for one cell: base, then the cell's parameters, then its seed."""
     data = json.loads(json.dumps(spec.base))
-    for name, value in cell.params.items():
+    for name, value in json.loads(json.dumps(cell.params)).items():  # copies: a table is not the spec's own
         head, _, rest = name.partition(".")
         if rest:
             data.setdefault(head, {})[rest] = value
