@@ -197,6 +197,53 @@ def expected_entropy(model: POMDP, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def hypotheses(b: np.ndarray, mass: float = 0.99, most: int = 32) -> np.ndarray:
+    """The likeliest states that together hold ``mass`` of ``b`` (at most ``most`` of them),
+    likeliest first."""
+    if not 0.0 < mass <= 1.0:
+        raise ValueError(f"mass must be in (0, 1], got {mass}")
+    if most < 1:
+        raise ValueError(f"most must be >= 1, got {most}")
+    order = np.argsort(-b, kind="stable")
+    k = int(np.searchsorted(np.cumsum(b[order]), mass * float(b.sum()))) + 1
+    return order[:min(k, most, len(b))]
+
+
+def telling_path(model: POMDP, states, actions, depth: int = 16) -> list[int] | None:
+    """The shortest sequence of ``actions`` after which the ``states`` — hypotheses of where
+    one is — would not all see the same observation, each following its most likely
+    transition and seeing its most likely observation: the moves that tell look-alike places
+    apart, when no single move does (the one-step information gain ties at zero among them).
+    Breadth-first over the hypotheses' joint states, up to ``depth`` actions (an observation
+    comes after an action, so hypotheses are compared after each); None if no sequence of at
+    most ``depth`` actions tells them apart.
+
+    Example: on a 1×4 corridor whose two middle cells look alike, "east" tells them apart
+    only if the cell beyond one of them differs from the cell beyond the other."""
+    states = tuple(int(s) for s in states)
+    if depth < 0:
+        raise ValueError(f"depth must be >= 0, got {depth}")
+    nxt = model.T.argmax(axis=2)  # (A, S): the likeliest next state
+    seen_as = model.O.argmax(axis=2)  # (A, S'): the likeliest observation there
+    actions = [int(a) for a in actions]
+    frontier = [(states, [])]
+    visited = {states}
+    for _ in range(depth):
+        later = []
+        for joint, path in frontier:
+            for a in actions:
+                after = tuple(int(nxt[a, s]) for s in joint)
+                if len({int(seen_as[a, s]) for s in after}) > 1:
+                    return path + [a]
+                if after not in visited:
+                    visited.add(after)
+                    later.append((after, path + [a]))
+        frontier = later
+        if not frontier:
+            break
+    return None
+
+
 def mdp_q(model: POMDP) -> np.ndarray:
     """Q(s, a) of the fully observed model by value iteration (:mod:`learning.planning`): the
     table QMDP and the other belief policies act on, and an upper bound on every policy's value."""

@@ -32,7 +32,8 @@ MAX_PARTICLES = 1_000_000
 #: what ``run`` imports when it runs (this module imports only what its options name, so that
 #: ``--help`` comes back at once): a sweep's pool preloads them, so its workers start with them
 RUNS_WITH = (
-    "estimation.cart.compare", "estimation.maze.compare", "estimation.maze.mcl", "estimation.maze.problem",
+    "estimation.cart.compare", "estimation.maze.active", "estimation.maze.compare", "estimation.maze.mcl",
+    "estimation.maze.problem",
     "estimation.record", "learning.pomdp", "numpy", "sim.layouts", "sim.maze_model", "sim.recording",
     "testbed.blueprints", "testbed.reports", "testbed.sweep.metrics",
 )
@@ -76,9 +77,13 @@ class LocalizeConfig:
     record_seeds: int = option(1, "record the full picture (clouds, rays, beliefs) of the first this many seeds",
                                low=0, high=100_000)
     walk: list = option(["random"], "how the robot moves: random (among the moves its rangefinders see open), "
-                        "active (the move whose next belief has the least expected entropy, on the grid HMM's "
-                        "belief; the dual policy's information step), or both: random,active", item=str,
+                        "active (moves chosen on the grid HMM's belief: towards where look-alike places differ, "
+                        "the dual policy's information step, and once localised the move least likely to let a slip "
+                        "fool MCL), or both: random,active", item=str,
                         choices=WALKS)
+    active_confidence: float = option(0.9, "active walk: above this probability of its likeliest cell the robot "
+                                      "counts as localised and takes the move least likely to let a slip fool MCL "
+                                      "(1: never)", low=0.5, high=1.0)
     record_video: bool = option(False, "also log the top camera into the recording as a video the viewer plays "
                                 "(each recorded seed, with the MCL cloud and the estimates)")
     video_size: str = option("240x240", "--record-video's frame size, WIDTHxHEIGHT")
@@ -115,23 +120,38 @@ class LocalizeConfig:
 
 
 def active_chooser(setup: MazeSetup, cfg: LocalizeConfig):
-    """A ``chooser(seed)`` for :func:`estimation.maze.compare.compare`: each walk's robot
-    keeps the grid HMM's belief over cells (the maze POMDP's filter on the wall symbols it reads)
-    and takes, among the moves its rangefinders see open, one whose next belief has the least
-    expected entropy (ties drawn at random, seeded) — the dual policy's information step."""
+    """A ``chooser(seed)`` for :func:`estimation.maze.compare.compare`: each walk's robot keeps
+    the grid HMM's belief over cells (the maze POMDP's filter on the wall symbols it reads) and
+    moves by it, among the moves its rangefinders see open, ties drawn at random (seeded):
+
+    - lost among look-alikes (the two likeliest cells read alike and no single move tells them
+      apart): the first move of the shortest sequence that does (:func:`learning.pomdp.telling_path`);
+    - lost otherwise: the move whose next belief has the least expected entropy, the dual
+      policy's information step;
+    - localised (the likeliest cell holds more than ``cfg.active_confidence``): the move least
+      likely to let a slip fool MCL (:class:`estimation.maze.active.SlipRisk`, from that cell's
+      centre at the compass heading the wall symbols are read with)."""
     import numpy as np
 
+    from estimation.maze.active import SlipRisk
     from estimation.maze.problem import open_moves
-    from learning.pomdp import expected_entropy, maze_pomdp
+    from learning.pomdp import expected_entropy, hypotheses, maze_pomdp, telling_path
     from sim.maze_model import read_symbol
 
     lay = setup.lay
     model = maze_pomdp(lay, slip=cfg.slip, flip=cfg.flip, goal_terminal=False,
                        start=np.full(lay.n_free, 1.0 / lay.n_free))
+    symbol = model.O[0].argmax(axis=1)  # each cell's wall symbol
+    risk = SlipRisk(setup)
 
     def factory(seed: int):
         rng = np.random.default_rng([seed, 0xAC71])
         state: dict = {"b": None, "a": None, "t": -1}
+
+        def least(moves: list[int], cost) -> int:
+            cost = np.asarray(cost, dtype=np.float64)
+            best = [m for m, v in zip(moves, cost) if v <= cost.min() + 1e-12]
+            return int(best[int(rng.integers(len(best)))])
 
         def choose(t: int, obs, info) -> int:
             z = read_symbol(obs, lay.cell_size)
@@ -143,9 +163,16 @@ def active_chooser(setup: MazeSetup, cfg: LocalizeConfig):
                 b = state["b"] if t == state["t"] + 1 else state["b"] @ model.T[0]  # a kidnap's "stay" between
                 b, _ = model.update(b, state["a"], z)
             moves = open_moves(obs, lay.cell_size) or [1, 2, 3, 4]
-            h = expected_entropy(model, b)[moves]
-            best = [m for m, v in zip(moves, h) if v <= h.min() + 1e-12]
-            a = int(best[int(rng.integers(len(best)))])
+            alike = hypotheses(b, mass=0.999)
+            alike = alike[symbol[alike] == symbol[alike[0]]][:2]
+            path = telling_path(model, alike, (1, 2, 3, 4)) if len(alike) > 1 else None
+            if path is not None and len(path) > 1:
+                a = int(path[0])
+            elif b.max() > cfg.active_confidence:
+                x, y = lay.cell_to_world(lay.free_cells[int(b.argmax())])
+                a = least(moves, [risk(np.array([x, y, float(obs[4])]), m, rng) for m in moves])
+            else:
+                a = least(moves, expected_entropy(model, b)[moves])
             state.update(b=b, a=a, t=t)
             return a
         return choose

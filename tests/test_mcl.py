@@ -12,8 +12,7 @@ from estimation.maze.range_models import BeamModel, RangeTable, WallMap
 from sim.layouts import EAST, NORTH
 from sim.range_noise import BeamNoise
 
-EXACT = MotionModel(turn_free_sd=0, turn_blocked_sd=0, alpha1=0, alpha2=0, alpha3=0, alpha4=0, position_sd=0,
-                    blocked_position_sd=0)
+EXACT = MotionModel.exact()
 
 
 @pytest.fixture(scope="module")
@@ -27,12 +26,12 @@ def test_a_free_move_reaches_the_next_centre_and_a_blocked_one_the_wall(walls):
     x, y = 5.5, walls.layout.rows - 1 - 5 + 0.5
     p = np.array([[x, y, 0.0]])
     east = sample_motion(p, EAST, rng, walls=walls, slip=0.0, model=EXACT)[0]
-    assert east[:2] == pytest.approx([6.5, y]) and east[2] == pytest.approx(0.95 * 0.0)
+    assert east[:2] == pytest.approx([6.5, y]) and east[2] == 0.0  # facing east already: no turn
     north = sample_motion(p, NORTH, rng, walls=walls, slip=0.0, model=EXACT)[0]
     blocked = walls.layout.grid[4][5] == "#"
     expected_y = y + (0.5 - walls.robot_radius if blocked else 1.0)
     assert north[1] == pytest.approx(expected_y) and north[0] == pytest.approx(x)
-    share = 0.38 if blocked else 0.95
+    share = 0.596 if blocked else 0.999  # a quarter turn from the centre (the table's third bin)
     assert north[2] == pytest.approx(share * math.pi / 2)
 
 

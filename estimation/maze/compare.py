@@ -142,8 +142,7 @@ def run_ukf(setup: MazeSetup, w: Walk, *, sigma: float = 0.2, gate: float = 3.0,
 
     walls, table = setup.walls, setup.table
     angles = beam_angles(w.ranges.shape[1])
-    exact = MotionModel(turn_free_sd=0, turn_blocked_sd=0, alpha1=0, alpha2=0, alpha3=0, alpha4=0,
-                        position_sd=0, blocked_position_sd=0)
+    exact = MotionModel.exact()
     rng = np.random.default_rng(0)  # the exact model draws nothing but its slip coin; slip is 0
 
     def fx(x, dt, action=0):

@@ -6,12 +6,14 @@ The state is the robot's pose ``(x, y, yaw)``. Each step:
 
 - **predict** (:func:`sample_motion`): every particle makes the commanded move — to the
   centre of the neighbouring cell, or up against the wall when there is one — veering left
-  or right with probability slip/2 each, as Maze-v0 does. Maze-v0's yaw servo does not
-  finish its turn within one move: measured on random walks, a free move turns 0.95 of the
-  commanded angle (sd 0.06 of it), a move into a wall 0.38 (sd 0.32: contact friction). The
-  model samples that response, plus odometry noise in the style of *Probabilistic
-  Robotics* (α1 rotation from rotation, α2 rotation from translation, α3 translation from
-  translation, α4 translation from rotation);
+  or right with probability slip/2 each, as Maze-v0 does. How much of the commanded turn
+  Maze-v0's yaw servo makes depends on the move: from the cell's centre into free space it
+  makes all of it (to 0.003 rad), but a robot pressed against a wall by its last move scrapes
+  it and falls short by 0.1–0.16 rad, and a move into a wall turns about 0.6 of the angle
+  from the centre and 0–0.64 of it off it, by the angle. The model samples that response
+  from a table (:class:`MotionModel`, measured by :func:`measure_turns`), plus odometry
+  noise in the style of *Probabilistic Robotics* (α1 rotation from rotation, α2 rotation
+  from translation, α3 translation from translation, α4 translation from rotation);
 - **update**: a range model of :mod:`estimation.maze.range_models` (the likelihood field by
   default) weights the particles; one inside a wall gets zero weight.
 
@@ -50,25 +52,55 @@ from sim.layouts import HEADINGS
 from ..particle_filter import ParticleFilter
 from .range_models import LikelihoodField, WallMap
 
+#: the upper edges (rad) of the |commanded turn| bins of :class:`MotionModel`'s turn table: about
+#: none, a quarter turn either side of 1.57, and a half turn (the last bin runs to π)
+TURN_EDGES = (0.3, 1.3, 1.8, 2.9)
+#: the rows of the turn table: where the move starts and where it ends
+SITUATIONS = ("free, from the centre", "free, off the centre", "blocked, from the centre", "blocked, off the centre")
+
 
 @dataclass(frozen=True)
 class MotionModel:
-    """Maze-v0's move as the filter believes it (see the module docstring)."""
+    """Maze-v0's move as the filter believes it (see the module docstring).
 
-    turn_free: float = 0.95  # share of the commanded turn done in a free move
-    turn_free_sd: float = 0.06
-    turn_blocked: float = 0.38  # ... and in a move into a wall
-    turn_blocked_sd: float = 0.32
-    alpha1: float = 0.01  # rotation noise from rotation
+    ``turn_share[k][j]`` is the share of the commanded turn the yaw servo makes in situation k
+    (:data:`SITUATIONS`: free or blocked, starting within ``centred`` of the cell's centre or
+    not) for a turn in bin j (:data:`TURN_EDGES`), ``turn_sd[k][j]`` the spread of the turn
+    made (rad, at least ``turn_sd_min``). The defaults are :func:`measure_turns` on 6,000 random
+    moves of ``labyrinth`` (seed 1), rounded."""
+
+    turn_share: tuple = ((1.005, 1.005, 0.999, 0.999, 0.999),
+                         (0.69, 0.865, 0.897, 0.93, 0.999),
+                         (0.838, 0.838, 0.596, 0.596, 0.585),
+                         (0.001, -0.003, 0.279, 0.637, 0.637))
+    turn_sd: tuple = ((0.001, 0.001, 0.001, 0.001, 0.001),
+                      (0.003, 0.009, 0.001, 0.086, 0.0),
+                      (0.001, 0.001, 0.023, 0.023, 0.0),
+                      (0.0, 0.058, 0.041, 0.055, 0.055))
+    turn_sd_min: float = 0.02  # a floor: a particle's yaw is not the robot's, and the filter needs spread
+    centred: float = 0.1  # a move starts "from the centre" within this distance of it (m); a blocked move
+    # leaves the robot 0.2 m off it (half a cell less its radius)
+    alpha1: float = 0.0001  # rotation noise from rotation
     alpha2: float = 0.001  # rotation noise from translation
     alpha3: float = 0.002  # translation noise from translation
     alpha4: float = 0.001  # translation noise from rotation
     position_sd: float = 0.03  # where the servo leaves the robot around its target (m)
     blocked_position_sd: float = 0.08
 
+    @classmethod
+    def exact(cls) -> MotionModel:
+        """The mean move, without noise: every spread 0 (the UKF's process model, and tests')."""
+        zeros = tuple((0.0,) * len(TURN_EDGES + (0,)) for _ in SITUATIONS)
+        return cls(turn_sd=zeros, turn_sd_min=0.0, alpha1=0, alpha2=0, alpha3=0, alpha4=0, position_sd=0,
+                   blocked_position_sd=0)
+
 
 def _wrap(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _situation(blocked: np.ndarray, off: np.ndarray) -> np.ndarray:
+    return 2 * blocked.astype(np.int64) + off.astype(np.int64)
 
 
 def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, *, walls: WallMap, slip: float,
@@ -90,10 +122,12 @@ def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, 
     ty = cy + dy * reach + pos_sd * rng.standard_normal(n)
     trans = np.hypot(tx - x, ty - y)
     turn = _wrap(heading - yaw)
-    share = np.where(blocked, model.turn_blocked + model.turn_blocked_sd * rng.standard_normal(n),
-                     model.turn_free + model.turn_free_sd * rng.standard_normal(n))
+    k = _situation(blocked, np.hypot(x - cx, y - cy) > model.centred)
+    j = np.searchsorted(TURN_EDGES, np.abs(turn), side="right")
+    share = np.asarray(model.turn_share)[k, j]
+    turn_sd = np.maximum(np.asarray(model.turn_sd)[k, j], model.turn_sd_min)
     a = model
-    rot_sd = np.sqrt(a.alpha1 * turn ** 2 + a.alpha2 * trans ** 2)
+    rot_sd = np.sqrt(a.alpha1 * turn ** 2 + a.alpha2 * trans ** 2 + turn_sd ** 2)
     trans_sd = np.sqrt(a.alpha3 * trans ** 2 + a.alpha4 * turn ** 2)
     out = np.empty_like(particles)
     step = trans + trans_sd * rng.standard_normal(n)
@@ -102,6 +136,49 @@ def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, 
     out[:, 1] = y + step * np.sin(direction)
     out[:, 2] = _wrap(yaw + share * turn + rot_sd * rng.standard_normal(n))
     return out
+
+
+def measure_turns(env, moves: int = 6000, seed: int = 1, centred: float = 0.1):
+    """Maze-v0's yaw response, measured: ``(share, sd, count)``, each (4, 5) — situation
+    (:data:`SITUATIONS`) by |commanded turn| bin (:data:`TURN_EDGES`) — from ``moves`` uniformly
+    random moves of ``env`` (a Maze-v0, slip included: the turn is the one to the executed
+    move's heading). ``share`` is the least-squares slope of the turn made on the turn
+    commanded, ``sd`` the spread of the turn made about it (rad); a bin never seen takes the
+    nearest seen bin's figures of its situation (count 0)."""
+    base = getattr(env, "unwrapped", env)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    s = base.layout.cell_size
+    turns, made, where = [], [], []
+    for _ in range(moves):
+        x, y, yaw0, cell0 = float(obs[0]), float(obs[1]), float(obs[4]), info["cell"]
+        off = math.hypot(x - (math.floor(x / s) + 0.5) * s, y - (math.floor(y / s) + 0.5) * s) > centred
+        obs, _, terminated, truncated, info = env.step(int(rng.integers(1, 5)))
+        if terminated or truncated:
+            obs, info = env.reset(seed=int(rng.integers(2**31)))
+            continue
+        turn = float(_wrap(np.float64(HEADINGS[info["move"]] - yaw0)))
+        turns.append(turn)
+        made.append(float(_wrap(np.float64(obs[4] - yaw0))))
+        where.append(2 * (info["cell"] == cell0) + off)
+    turns, made, where = np.array(turns), np.array(made), np.array(where)
+    j = np.searchsorted(TURN_EDGES, np.abs(turns), side="right")
+    shape = (len(SITUATIONS), len(TURN_EDGES) + 1)
+    share, sd, count = np.full(shape, np.nan), np.full(shape, np.nan), np.zeros(shape, dtype=np.int64)
+    for k in range(shape[0]):
+        for b in range(shape[1]):
+            sel = (where == k) & (j == b)
+            count[k, b] = int(sel.sum())
+            if count[k, b] and np.any(turns[sel] != 0):
+                t, m = turns[sel], made[sel]
+                share[k, b] = float(t @ m / (t @ t))
+                sd[k, b] = float(np.sqrt(np.mean((m - share[k, b] * t) ** 2)))
+        seen = np.nonzero(~np.isnan(share[k]))[0]
+        for b in range(shape[1]):
+            if np.isnan(share[k, b]) and len(seen):
+                near = seen[np.argmin(np.abs(seen - b))]
+                share[k, b], sd[k, b] = share[k, near], sd[k, near]
+    return share, sd, count
 
 
 Z_99 = 2.3263478740408408  # Φ⁻¹(0.99)
