@@ -19,6 +19,7 @@ resumed runs. :func:`read_learning` reads all of it back from a
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -163,7 +164,8 @@ def read_navigation(rec) -> dict | None:
     for entity in rec.entities:
         if not entity.startswith(prefix):
             continue
-        parts = entity[len(prefix):].split("/")
+        # rerun escapes a path's special characters (learned:PATH is kept as learned\:PATH): the names as written
+        parts = [re.sub(r"\\(.)", r"\1", part) for part in entity[len(prefix):].split("/")]
         if parts[0] == "summary" and len(parts) == 2:
             summary[parts[1]] = rec.series(entity)[1][-1]
         elif parts[0].isdigit() and len(parts) == 3 and parts[2] in ("pose", "error", "action", "values"):

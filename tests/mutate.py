@@ -71,7 +71,7 @@ TESTS = {
                              "tests/test_pomdp.py"],
     "learning/mc_eval.py": ["tests/test_mc_eval.py", "tests/test_learning.py", "tests/test_mcmc.py", "tests/test_train.py"],
     "learning/belief_policies.py": ["tests/test_pomdp.py", "tests/test_navigate.py"],
-    "learning/record.py": ["tests/test_recording.py", "tests/test_verify.py"],
+    "learning/record.py": ["tests/test_recording.py", "tests/test_verify.py", "tests/test_learning_record_mutants.py"],
     "learning/linear.py": ["tests/test_tiles.py", "tests/test_linear_agents.py"],
     "learning/pomdp_file.py": ["tests/test_pomdp.py", "tests/test_pomdp_file.py"],
     "learning/pomdp.py": ["tests/test_pomdp.py", "tests/test_pomdp_model.py", "tests/test_active_localisation.py"],
