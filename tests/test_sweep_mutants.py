@@ -512,12 +512,14 @@ def test_one_seed_and_all_nan_metrics_give_nan_without_warnings():
         (g,) = agg.groups([{"cell": "a", "status": "ok", "x": 1.0, "z": math.nan}], [])
         assert _nan_free(g) == {"params": {}, "cells": 1, "failed": 0, "x": 1.0, "x_ci": "nan", "z": "nan",
                                 "z_ci": "nan", "_curves": []}
+        assert math.isnan(agg._metric_value({"rmse_ci": 1.0, "cells": 1}, "rmse"))
+        assert [g["params"]["i"] for g in agg.rank("learn", [_g(0), _g(1, success_rate=1.0)])] == [1, 0]
 
 
 def test_groups_by_hand():
     rows = [
         {"cell": "a", "replicate": 0, "seed": 11, "status": "ok", "wall_time": 1.5, "_curve": [1.0, 2.0],
-         "alpha": 0.1, "x": 1.0, "y": 2, "label": "s"},
+         "alpha": 0.1, "x": 1.0, "y": 2, "label": "s", "v": 4.0},
         {"cell": "b", "replicate": 1, "seed": 12, "status": "ok", "wall_time": 2.5, "_curve": [3.0, 4.0],
          "alpha": 0.1, "x": 3.0, "y": math.nan},
         {"cell": "c", "replicate": 2, "seed": 13, "status": "failed", "error": "RuntimeError: no", "wall_time": 0.1,
@@ -528,13 +530,13 @@ def test_groups_by_hand():
     ]
     gs = agg.groups(rows, ["alpha"])
     assert _nan_free(gs) == [
-        {"params": {"alpha": 0.1}, "cells": 3, "failed": 1, "x": 2.0, "x_ci": pytest.approx(1.96, rel=1e-15),
-         "y": 2.0, "y_ci": "nan", "_curves": [[1.0, 2.0], [3.0, 4.0]]},
+        {"params": {"alpha": 0.1}, "cells": 3, "failed": 1, "v": 4.0, "v_ci": "nan", "x": 2.0,
+         "x_ci": pytest.approx(1.96, rel=1e-15), "y": 2.0, "y_ci": "nan", "_curves": [[1.0, 2.0], [3.0, 4.0]]},
         {"params": {"alpha": 0.5}, "cells": 1, "failed": 0, "x": 5.0, "x_ci": "nan", "z": "nan", "z_ci": "nan",
          "_curves": []},
         {"params": {"alpha": None}, "cells": 1, "failed": 0, "x": 6.0, "x_ci": "nan", "_curves": []},
     ]
-    assert list(gs[0]) == ["params", "cells", "failed", "x", "x_ci", "y", "y_ci", "_curves"]
+    assert list(gs[0]) == ["params", "cells", "failed", "v", "v_ci", "x", "x_ci", "y", "y_ci", "_curves"]
     # two parameters: a group per pair, in the order first met; a group whose cells all failed has no metrics
     rows = [{"cell": str(i), "status": s, "a": a, "b": b, "m": float(i)} for i, (s, a, b) in
             enumerate([("ok", 1, "u"), ("ok", 1, "v"), ("failed", 2, "u"), ("ok", 1, "u")])]
@@ -579,8 +581,10 @@ def test_rank_by_each_metric_in_turn_nan_last():
           _g(3, success_rate=math.nan, episodes_to_success=1.0, eval_return=9.0),
           _g(4, success_rate=0.5, episodes_to_success=10.0, eval_return=9.0),
           _g(5, success_rate=1.0, episodes_to_success=10.0, eval_return=0.0),
-          _g(6, success_rate=-1.0, episodes_to_success=10.0, eval_return=0.0)]
-    assert [g["params"]["i"] for g in agg.rank("learn", gs)] == [5, 2, 0, 1, 4, 6, 3]
+          _g(6, success_rate=-1.0, episodes_to_success=10.0, eval_return=0.0),
+          _g(7, success_rate=math.nan, episodes_to_success=0.5, eval_return=0.0)]
+    # two groups without the first metric: ordered by the next among themselves
+    assert [g["params"]["i"] for g in agg.rank("learn", gs)] == [5, 2, 0, 1, 4, 6, 7, 3]
     # the labelled columns' mean; the unranked nees and nis do not order; equal groups keep their order
     est = [_g(0, **{"KF.rmse": 1.0, "PF.rmse": 3.0, "KF.nees": 0.0}), _g(1, **{"KF.rmse": 1.0, "PF.rmse": 2.0}),
            _g(2, **{"KF.rmse": 1.0, "PF.rmse": 2.0, "KF.nees": -5.0, "KF.nis": -5.0}),
@@ -687,8 +691,9 @@ def test_load_rows_keeps_only_the_rows_this_sweep_wrote(tmp_path):
     (cells / "h.json").write_bytes(b'{"cell": "h", "status": "ok", "s": "\xff"}')
     (cells / "i.json").mkdir()
     (cells / "j.txt").write_text(json.dumps({"cell": "j", "status": "ok"}))
+    (cells / "k.json").write_text(json.dumps({"cell": "k", "status": "ok"}))  # a row after the others: read too
     got = store.load_rows(tmp_path)
-    assert list(got) == ["a", "b"] and got["b"] == {"cell": "b", "status": "failed", "error": "E"}
+    assert list(got) == ["a", "b", "k"] and got["b"] == {"cell": "b", "status": "failed", "error": "E"}
     assert store.load_rows(tmp_path / "nowhere") == {}
 
 
@@ -857,3 +862,10 @@ def test_the_sweeps_files_are_utf8_whatever_the_locale(tmp_path, ascii_locale):
     assert store.load_rows(out) == {"c1": row, "c2": {"cell": "c2", "status": "ok", "layout": "S→G"}}
     _, csv_path = store.write_table(out, [row])
     assert csv_path.read_bytes().decode("utf-8") == "cell,status,error,layout\r\nc1,failed,ValueError: slip → 1.5,S→G\r\n"
+    # the rows and the spec are JSON's ASCII, but the summary's table is not; and a spec file written as
+    # UTF-8 by hand (JSON's own encoding) is read as the spec it is
+    store._write_atomic(out / "summary.md", "| 0.5 ± 0.1 | — |\n")
+    assert (out / "summary.md").read_bytes() == "| 0.5 ± 0.1 | — |\n".encode()
+    (out / "sweep.json").write_bytes(json.dumps(s.canonical(), ensure_ascii=False).encode())
+    assert "S→G".encode() in (out / "sweep.json").read_bytes()
+    store.claim(s, out)
