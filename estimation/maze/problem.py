@@ -12,8 +12,8 @@ Example::
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import gymnasium as gym
 import numpy as np
@@ -34,15 +34,16 @@ class MazeSetup:
 
     layout: str
     slip: float = 0.2
-    noise: dict = field(default_factory=lambda: dict(sigma_hit=0.05, p_short=0.02, p_max=0.02, p_rand=0.02))
-    model_noise: dict = field(default_factory=lambda: dict(sigma_hit=0.15, p_short=0.05, p_max=0.02, p_rand=0.05))
+    noise: dict = field(default_factory=lambda: {"sigma_hit": 0.05, "p_short": 0.02, "p_max": 0.02, "p_rand": 0.02})
+    model_noise: dict = field(default_factory=lambda: {"sigma_hit": 0.15, "p_short": 0.05, "p_max": 0.02, "p_rand": 0.05})
     env: gym.Env | None = None
 
     def __post_init__(self):
         kw = {f"range_{k}": v for k, v in self.noise.items()}
-        # no TimeLimit: a walk or a run is as long as its caller says (Maze-v0's registered limit is 200)
+        # no TimeLimit: a walk or a run is as long as its caller says (Maze-v0's registered limit is 200;
+        # gym.make reads max_episode_steps=None as that limit, -1 as none)
         self.env = self.env if self.env is not None else gym.make("testbed/Maze-v0", layout=self.layout,
-                                                                   slip=self.slip, max_episode_steps=None, **kw)
+                                                                   slip=self.slip, max_episode_steps=-1, **kw)
         self.lay = load_layout(self.layout)
         self.walls = WallMap(self.lay)
         self.table = RangeTable(self.env.unwrapped.model, self.walls)
@@ -85,7 +86,7 @@ def open_moves(obs: np.ndarray, cell_size: float, threshold: float = 0.75) -> li
         raise ValueError(f"obs must hold at least one range after [x, y, vx, vy, yaw], got {len(obs)} values")
     out = []
     for a, heading in ((1, 0.5 * math.pi), (2, 0.0), (3, -0.5 * math.pi), (4, math.pi)):
-        k = int(round((heading - yaw) / (2.0 * math.pi / n))) % n
+        k = round((heading - yaw) / (2.0 * math.pi / n)) % n
         if ranges[k] > threshold * cell_size:
             out.append(a)
     return out
