@@ -46,7 +46,7 @@ TESTS = {
     "sim/cart_env.py": ["tests/test_envs.py"],
     "sim/traveller_env.py": ["tests/test_envs.py"],
     "sim/worlds.py": ["tests/test_envs.py", "tests/test_layouts.py"],
-    "sim/maze_model.py": ["tests/test_envs.py", "tests/test_hmm.py"],
+    "sim/maze_model.py": ["tests/test_envs.py", "tests/test_hmm.py", "tests/test_maze_model_mutants.py"],
     "sim/render.py": ["tests/test_envs.py"],
     "sim/video.py": ["tests/test_video.py", "tests/test_record_video.py"],
     "sim/drawing.py": ["tests/test_video.py"],
