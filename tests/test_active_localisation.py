@@ -275,3 +275,69 @@ def test_a_robot_lost_among_look_alikes_follows_the_telling_path(monkeypatch):
     from learning.pomdp import maze_pomdp
     symbol = maze_pomdp(lay, slip=0.2, flip=0.1).O[0].argmax(axis=1)
     assert symbol[states[0]] == symbol[states[1]] == symbol[lay.cell_index((5, 5))]
+
+
+def test_slip_risk_defaults_and_its_noise_are_the_setups(setup):
+    from estimation.maze.active import SlipRisk
+    risk = SlipRisk(setup)
+    assert (risk.n, risk.m, len(risk.angles)) == (300, 60, 8)
+    for noise, given in ((risk.truth, setup.noise), (risk.model, setup.model_noise)):
+        assert noise.z_max == setup.walls.range_max
+        assert {k: getattr(noise, k) for k in given} == given
+    one = SlipRisk(setup, n=1, m=1)  # the least lookahead there is
+    assert one(_at(setup, (7, 7), math.pi), 3, np.random.default_rng(0)) in (0.0, 1.0)
+
+
+def test_slip_risk_looks_ahead_with_the_motion_model_it_is_given(setup, monkeypatch):
+    import estimation.maze.active as active
+    from estimation.maze.active import SlipRisk
+    seen = []
+
+    def spy(particles, action, rng, **kw):
+        seen.append((particles.dtype, particles.shape, kw["model"]))
+        return sample_motion(particles, action, rng, **kw)
+
+    monkeypatch.setattr(active, "sample_motion", spy)
+    exact = MotionModel.exact()
+    SlipRisk(setup, n=20, m=5, motion=exact)([5, 5, 0], 2, np.random.default_rng(0))  # an integer pose
+    assert seen == [(np.float64, (20, 3), exact)]
+
+
+def test_the_lookahead_reads_each_pose_as_the_range_table_does(setup):
+    from estimation.maze.active import SlipRisk
+    from estimation.maze.range_models import beam_angles
+    risk = SlipRisk(setup, n=40, m=5)
+    after, expected, cell = risk.outcomes(_at(setup, (7, 7), math.pi), 3, np.random.default_rng(2))
+    angles = beam_angles(8)
+    for pose, scan in zip(after, expected):
+        assert scan.tolist() == setup.table.expected(np.full(8, pose[0]), np.full(8, pose[1]), pose[2] + angles).tolist()
+    assert not np.allclose(expected[:, 1], expected[:, 7])  # the beams go anticlockwise, not mirrored
+    # cells: one index per cell reached, the same index for the same cell
+    where = [setup.lay.world_to_cell(x, y) for x, y in after[:, :2]]
+    assert len(set(where)) == cell.max() + 1 >= 2
+    assert all((where[i] == where[j]) == (cell[i] == cell[j]) for i in range(40) for j in range(40))
+
+
+def test_the_lookahead_cells_follow_the_cell_size():
+    from estimation.maze.active import SlipRisk
+    from estimation.maze.problem import MazeSetup
+    from sim.layouts import load_layout
+    big = MazeSetup(load_layout("grid3x3", cell_size=2.0), slip=0.4)
+    x, y = big.lay.cell_to_world((1, 1))
+    after, _, cell = SlipRisk(big, n=200, m=5).outcomes([x, y, 0.0], 2, np.random.default_rng(0))
+    where = [big.lay.world_to_cell(px, py) for px, py in after[:, :2]]
+    assert len(set(where)) == cell.max() + 1 == 3  # east, and the veers north and south
+    assert all((where[i] == where[j]) == (cell[i] == cell[j]) for i in range(0, 200, 7) for j in range(0, 200, 11))
+
+
+def test_fooled_counts_readings_whose_heaviest_cell_is_another_by_hand():
+    from estimation.maze.active import fooled
+    cell = np.array([0, 0, 1])
+    # reading 0: cell 0 holds e^0 + e^-1 = 1.37 against e^-0.5 = 0.61, right; reading 1 from cell 1:
+    # cell 0 holds e^-2 + e^-2 = 0.27 against e^-1 = 0.37, right; reading 2 from cell 1: fooled
+    ll = np.array([[0.0, -1.0, -0.5], [-2.0, -2.0, -1.0], [0.0, 0.0, -0.2]])
+    assert fooled(ll, cell, np.array([0, 1, 1])) == pytest.approx(1 / 3)
+    # each row shifted by its own maximum: likelihoods far below e^-745 still compare
+    far = np.array([[0.0, -1.0, -3.0], [-1000.0, -1001.0, -999.0]])
+    assert fooled(far, cell, np.array([0, 1])) == 0.0
+    assert fooled(far + 800.0, cell, np.array([0, 1])) == 0.0

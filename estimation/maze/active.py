@@ -50,20 +50,29 @@ class SlipRisk:
         self.model = BeamNoise(z_max=z_max, **setup.model_noise)
         self.angles = beam_angles(n_beams)
 
-    def __call__(self, pose, action: int, rng: np.random.Generator) -> float:
+    def outcomes(self, pose, action: int, rng: np.random.Generator):
+        """The lookahead's ``n`` poses after ``action`` from ``pose``, shape (n, 3); their expected
+        ranges, (n, beams); and each one's cell as an index into the cells they reach, (n,)."""
         setup = self.setup
-        lay, s = setup.lay, setup.lay.cell_size
+        s = setup.lay.cell_size
         after = sample_motion(np.tile(np.asarray(pose, dtype=np.float64), (self.n, 1)), int(action), rng,
                               walls=setup.walls, slip=setup.slip, model=self.motion)
-        x, y = after[:, :1], after[:, 1:2]
-        expected = setup.table.expected(x + 0.0 * self.angles, y + 0.0 * self.angles, after[:, 2:3] + self.angles)
-        key = np.floor(y[:, 0] / s).astype(np.int64) * lay.cols + np.floor(x[:, 0] / s).astype(np.int64)
-        cells, cell = np.unique(key, return_inverse=True)
-        if len(cells) == 1:  # every outcome in one cell: nothing to confuse it with
+        expected = setup.table.expected(after[:, 0, None], after[:, 1, None], after[:, 2, None] + self.angles)
+        return after, expected, np.unique(np.floor(after[:, :2] / s), axis=0, return_inverse=True)[1]
+
+    def __call__(self, pose, action: int, rng: np.random.Generator) -> float:
+        _, expected, cell = self.outcomes(pose, action, rng)
+        if cell.max() == 0:  # every outcome in one cell: nothing to confuse it with
             return 0.0
         read = rng.choice(self.n, self.m, replace=False)
         z = self.truth.sample(expected[read], rng)
-        ll = self.model.logpdf(z[:, None, :], expected[None, :, :]).sum(axis=2)  # (m, n)
-        post = np.exp(ll - ll.max(axis=1, keepdims=True))
-        mass = post @ np.eye(len(cells))[cell]  # (m, cells): the posterior's mass in each cell
-        return float(np.mean(mass.argmax(axis=1) != cell[read]))
+        return fooled(self.model.logpdf(z[:, None, :], expected[None, :, :]).sum(axis=2), cell, cell[read])
+
+
+def fooled(ll: np.ndarray, cell: np.ndarray, truth: np.ndarray) -> float:
+    """The share of readings whose heaviest cell is not their own: ``ll[i, j]`` is reading i's
+    log-likelihood at pose j, ``cell[j]`` the pose's cell, ``truth[i]`` the reading's. Each row
+    is shifted by its own maximum before the exponential, so that no reading's mass underflows."""
+    post = np.exp(ll - ll.max(axis=1, keepdims=True))
+    mass = post @ np.eye(int(cell.max()) + 1)[cell]  # (readings, cells)
+    return float(np.mean(mass.argmax(axis=1) != truth))
