@@ -377,14 +377,15 @@ def prefix_config(cfg: NavigateConfig, rec) -> NavigateConfig:
 # -- sweep metrics -----------------------------------------------------------------------------
 #: a navigate sweep's metrics in table order: groups are ranked by the first, ties broken by the next
 #: (True: larger is better, False: smaller, None: not ranked)
-SWEEP_COLUMNS = (("success", True), ("steps_median", False), ("return", True), ("error", False))
+SWEEP_COLUMNS = (("success", True), ("steps_median", False), ("return", True), ("loc_error", False))
 
 
 def sweep_metrics(cfg: NavigateConfig, out: Path, probe_every: int) -> tuple[dict, None]:
-    """One sweep cell: each policy's success rate, median steps, return and mean error, labelled
-    by policy where the cell runs more than one; no curve."""
+    """One sweep cell: each policy's success rate, median steps, return and mean localisation
+    error (``loc_error``: a row's ``error`` is its failure message), labelled by policy where the
+    cell runs more than one; no curve."""
     from .sweep.metrics import flat_metrics
     _, rows, _ = run(cfg, out=out, stem="cell")
     return flat_metrics(rows, ["policy"] if len(rows) > 1 else [],
                         {"success": "success", "steps_median": "steps_median", "return": "return",
-                         "error": "error"}), None
+                         "loc_error": "error"}), None

@@ -158,3 +158,17 @@ def test_the_expected_calibration_error_by_hand():
     assert ece == pytest.approx(0.5 * abs(1.0 - 0.35) + 0.5 * abs(0.5 - 0.95))
     with pytest.raises(ConfigError, match="walk = 'spiral': must be one of random, active"):
         from_dict(localize.LocalizeConfig, {"walk": ["spiral"]})
+
+
+@pytest.mark.parametrize("policies", [["qmdp"], ["oracle", "qmdp"]])
+def test_a_navigate_cell_keeps_its_localisation_error_beside_its_status(policies):
+    # a row's "error" is its failure message: the metric is loc_error, with one policy or several
+    from testbed.config import to_dict
+    from testbed.sweep.metrics import run_cell
+    cfg = navigate.NavigateConfig(layout="grid3x3", seeds=2, max_steps=20, policies=policies, record_seeds=0)
+    row = run_cell({"id": "c0", "replicate": 0, "seed": 0, "params": {}, "record_dir": None, "experiment": "navigate",
+                    "config": to_dict(cfg), "probe_every": 0})
+    assert row["status"] == "ok" and row["error"] == ""
+    names = [f"{p}.loc_error" for p in policies] if len(policies) > 1 else ["loc_error"]
+    assert all(isinstance(row[n], float) and 0.0 <= row[n] < 3.0 for n in names)
+    assert [c for c, _ in navigate.SWEEP_COLUMNS] == ["success", "steps_median", "return", "loc_error"]
