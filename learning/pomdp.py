@@ -206,7 +206,7 @@ def hypotheses(b: np.ndarray, mass: float = 0.99, most: int = 32) -> np.ndarray:
         raise ValueError(f"most must be >= 1, got {most}")
     order = np.argsort(-b, kind="stable")
     k = int(np.searchsorted(np.cumsum(b[order]), mass * float(b.sum()))) + 1
-    return order[:min(k, most, len(b))]
+    return order[:min(k, most)]
 
 
 def telling_path(model: POMDP, states, actions, depth: int = 16) -> list[int] | None:
@@ -239,8 +239,6 @@ def telling_path(model: POMDP, states, actions, depth: int = 16) -> list[int] | 
                     visited.add(after)
                     later.append((after, path + [a]))
         frontier = later
-        if not frontier:
-            break
     return None
 
 

@@ -116,6 +116,13 @@ def test_hypotheses_are_the_likeliest_states_holding_the_mass():
     assert hypotheses(b, mass=0.99, most=2).tolist() == [1, 3]
     assert hypotheses(np.array([0.5, 0.5]), mass=0.3).tolist() == [0]  # ties: the first
     assert hypotheses(2 * b, mass=0.8).tolist() == [1, 3]  # of the belief's own total
+    assert hypotheses(b, mass=0.99, most=1).tolist() == [1]  # one is allowed
+    # the defaults: 0.99 of the mass, at most 32 states
+    assert hypotheses(np.array([0.5, 0.495, 0.005])).tolist() == [0, 1]
+    assert len(hypotheses(np.full(40, 1 / 40))) == 32
+    # ties keep the states' order (a stable sort), however many there are
+    tied = np.array([0.1, 0.05] * 10) / 1.5
+    assert hypotheses(tied, mass=1.0).tolist() == list(range(0, 20, 2)) + list(range(1, 20, 2))
     for bad, msg in (({"mass": 0.0}, "mass must be in \\(0, 1\\], got 0.0"),
                      ({"mass": 1.5}, "mass must be in \\(0, 1\\], got 1.5"),
                      ({"most": 0}, "most must be >= 1, got 0")):
@@ -154,11 +161,26 @@ def test_telling_path_is_the_shortest_way_to_where_look_alikes_differ():
     assert telling_path(m, [2, 2], [0, 1], depth=8) is None
     # look-alikes that no path tells apart: a corridor that reads the same everywhere
     assert telling_path(_corridor("BBBB"), [0, 3], [0, 1], depth=8) is None
+    # the default depth: 16 moves, no more
+    assert telling_path(_corridor("A" + "B" * 17 + "C"), [1, 2], [1]) == [1] * 16
+    assert telling_path(_corridor("A" + "B" * 18 + "C"), [1, 2], [1]) is None
     with pytest.raises(ValueError, match="^depth must be >= 0, got -1$"):
         telling_path(m, [1, 2], [0, 1], depth=-1)
 
 
+def _corridor4(reads: str) -> POMDP:
+    """The corridor with two more actions, 2 and 3, that stay where they are."""
+    m = _corridor(reads)
+    n = len(reads)
+    T = np.concatenate([m.T, np.broadcast_to(np.eye(n), (2, n, n))])
+    O = np.concatenate([m.O, m.O])
+    return POMDP(T, O, np.zeros((4, n)), 0.9, m.start)
+
+
 def test_telling_path_explores_breadth_first_and_skips_joint_states_it_has_seen():
+    # nothing tells a uniform corridor's ends apart: the search ends once every joint state is
+    # seen (a handful), not after 4^16 paths
+    assert telling_path(_corridor4("BBBBB"), [0, 4], [0, 1, 2, 3]) is None
     m = _corridor("ABBBBBBC")  # from (2, 3), only five moves east or two west tell them apart
     assert telling_path(m, [2, 3], [1, 0]) == [0, 0]
     assert telling_path(m, [2, 3], [1]) == [1] * 4
