@@ -77,36 +77,6 @@ def test_the_default_turn_table_is_what_the_servo_does_on_another_maze():
     assert len(never) and all(not np.isnan(share[k, j]) for k, j in never)
 
 
-def test_measure_turns_takes_the_least_squares_slope_by_hand():
-    class Servo:
-        """A stand-in Maze-v0 whose robot turns exactly 0.8 of each commanded quarter turn."""
-
-        class unwrapped:  # noqa: N801
-            class layout:  # noqa: N801
-                cell_size = 1.0
-
-        def __init__(self):
-            self.yaw = 0.0
-
-        def reset(self, seed=None):
-            self.yaw = 0.0
-            return np.array([0.5, 0.5, 0, 0, self.yaw]), {"cell": (0, 0)}
-
-        def step(self, a):
-            heading = {1: math.pi / 2, 2: 0.0, 3: -math.pi / 2, 4: math.pi}[a]
-            turn = (heading - self.yaw + math.pi) % (2 * math.pi) - math.pi
-            self.yaw = (self.yaw + 0.8 * turn + math.pi) % (2 * math.pi) - math.pi
-            self.cell = (0, 1) if self.cell == (0, 0) else (0, 0)
-            return np.array([0.5, 0.5, 0, 0, self.yaw]), 0.0, False, False, {"cell": self.cell, "move": a}
-
-    env = Servo()
-    env.cell = (0, 0)
-    share, sd, count = measure_turns(env, moves=300, seed=0)
-    for k, j in np.argwhere(count[:2] > 0):
-        assert share[k, j] == pytest.approx(0.8) and sd[k, j] == pytest.approx(0.0, abs=1e-12)
-    assert count[2:].sum() == 0 and count.sum() == 300  # never blocked: the cell always changes
-
-
 def test_hypotheses_are_the_likeliest_states_holding_the_mass():
     b = np.array([0.15, 0.5, 0.05, 0.3])
     assert hypotheses(b, mass=0.8).tolist() == [1, 3]

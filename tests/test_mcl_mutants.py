@@ -2,6 +2,7 @@
 worked by hand (the mutation triage of estimation/maze/mcl.py)."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -46,11 +47,12 @@ def test_a_move_at_a_2_m_cell_size_reaches_the_next_centre():
 
 
 class _Servo:
-    """A stand-in Maze-v0 of 2 m cells whose robot sits at a cell's centre and turns 0.8 of each
-    commanded turn; every third move ends an episode."""
+    """A stand-in Maze-v0 of 2 m cells whose robot sits at ``(x, y)`` (a cell's centre by default),
+    moves to the other of two cells every move, and turns 0.8 of each commanded turn; every
+    ``end_every``-th move ends an episode (None: never)."""
 
-    def __init__(self, x=1.0, y=1.0):
-        self.x, self.y, self.yaw, self.t, self.cell = x, y, 0.0, 0, (0, 0)
+    def __init__(self, x=1.0, y=1.0, end_every=3):
+        self.x, self.y, self.yaw, self.t, self.cell, self.end_every = x, y, 0.0, 0, (0, 0), end_every
 
         class unwrapped:  # noqa: N801
             class layout:  # noqa: N801
@@ -70,21 +72,29 @@ class _Servo:
         turn = (heading - self.yaw + math.pi) % (2 * math.pi) - math.pi
         self.yaw = (self.yaw + 0.8 * turn + math.pi) % (2 * math.pi) - math.pi
         self.cell = (0, 1) if self.cell == (0, 0) else (0, 0)
-        return self._obs(), 0.0, self.t % 3 == 0, False, {"cell": self.cell, "move": a}
+        ended = self.end_every is not None and self.t % self.end_every == 0
+        return self._obs(), 0.0, ended, False, {"cell": self.cell, "move": a}
 
 
 def test_measure_turns_finds_the_centre_at_any_cell_size_and_skips_episode_ends():
-    share, _, count = measure_turns(_Servo(), moves=300, seed=0)
+    _, _, count = measure_turns(_Servo(), moves=300, seed=0)
     assert count.sum() == 200  # every third move ended an episode
     assert count[1:].sum() == 0  # (1, 1) is the centre of a 2 m cell: never off it
     off = measure_turns(_Servo(1.5, 1.0), moves=30, seed=0)[2]
     assert off[0].sum() == 0 and off[1].sum() == 20  # 0.5 m off the centre
 
 
+def test_measure_turns_takes_the_least_squares_slope_by_hand():
+    share, sd, count = measure_turns(_Servo(end_every=None), moves=300, seed=0)
+    for k, j in np.argwhere(count > 0):
+        assert share[k, j] == pytest.approx(0.8) and sd[k, j] == pytest.approx(0.0, abs=1e-12)
+    assert count[2:].sum() == 0 and count.sum() == 300  # never blocked: the cell always changes
+
+
 def test_mcl_checks_its_start_and_starts_with_nothing_injected(walls):
     for init, shape in ((np.zeros((0, 3)), "(0, 3)"), (np.zeros(3), "(3,)")):
         with pytest.raises(ValueError, match=rf"^init must be an \(N, 3\) array of poses with N >= 1, got shape "
-                                             rf"{re_escape(shape)}$"):
+                                             rf"{re.escape(shape)}$"):
             MCL(walls, n=10, slip=0.2, init=init)
     x, y = walls.layout.cell_to_world((5, 5))
     mcl = MCL(walls, n=5, slip=0.0, init=np.tile([x, y, 0.0], (5, 1)), motion=EXACT, seed=0)
@@ -93,11 +103,6 @@ def test_mcl_checks_its_start_and_starts_with_nothing_injected(walls):
     assert belief[walls.layout.cell_index((5, 5))] == pytest.approx(1.0) and belief.sum() == pytest.approx(1.0)
     mcl.predict(EAST)  # with the exact model it was given: all five at the next centre
     assert mcl.pf.particles[:, :2].tolist() == [list(walls.layout.cell_to_world((5, 6)))] * 5
-
-
-def re_escape(text):
-    import re
-    return re.escape(text)
 
 
 def test_kld_counts_the_yaw_bins_of_a_cloud_by_hand(walls):

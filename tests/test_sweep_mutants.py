@@ -240,10 +240,11 @@ def test_a_count_without_anything_to_draw_draws_nothing(tmp_path):
     for count in (0, 3):
         s = _load(tmp_path, f'experiment = "learn"\n[random]\ncount = {count}\n')
         assert (s.count, s.random) == (count, {}) and sp._draws(s) == [{}]
-    # but it is an integer all the same (it was read as int(count): "x" raised a bare ValueError, 2.5 was 2)
+    # but it is an integer all the same (it was read as int(count): "x" raised a bare ValueError, 2.5 was 2),
+    # and at least 0, as the message says (with something to draw, at least 1)
     for count, shown in (('"x"', "'x'"), ("2.5", "2.5"), ("true", "True"), ("false", "False"), ("-1", "-1")):
         assert _refused(tmp_path, f'experiment = "learn"\n[random]\ncount = {count}\n') == \
-            f"[random] count = {shown}: must be an integer >= 1"
+            f"[random] count = {shown}: must be an integer >= 0"
 
 
 def test_draws_that_repeat_a_setting_are_refused_naming_the_first_repeat(tmp_path):

@@ -90,7 +90,7 @@ class MotionModel:
     @classmethod
     def exact(cls) -> MotionModel:
         """The mean move, without noise: every spread 0 (the UKF's process model, and tests')."""
-        zeros = tuple((0.0,) * len(TURN_EDGES + (0,)) for _ in SITUATIONS)
+        zeros = tuple((0.0,) * (len(TURN_EDGES) + 1) for _ in SITUATIONS)
         return cls(turn_sd=zeros, turn_sd_min=0.0, alpha1=0, alpha2=0, alpha3=0, alpha4=0, position_sd=0,
                    blocked_position_sd=0)
 

@@ -115,8 +115,9 @@ def load_spec(path: Path) -> Spec:
                               "setting (replicates come from seeds)")
     rnd = dict(data.get("random", {}))
     count = rnd.pop("count", 0)
-    if isinstance(count, bool) or not isinstance(count, int) or count < (1 if rnd else 0):
-        raise ConfigError(f"{src}: [random] count = {count!r}: must be an integer >= 1")
+    least = 1 if rnd else 0  # a count with nothing to draw may be 0
+    if isinstance(count, bool) or not isinstance(count, int) or count < least:
+        raise ConfigError(f"{src}: [random] count = {count!r}: must be an integer >= {least}")
     rnd = _flatten(rnd)
     for name, d in rnd.items():
         _check_name(cls, name, f"{src}: [random]")
