@@ -161,3 +161,14 @@ def test_the_cell_belief_counts_free_cells_only_at_any_cell_size():
     mcl.pf.weights[:] = [0.5, 0.25, 0.25]
     belief = mcl.cell_belief()
     assert belief[lay.cell_index((2, 1))] == pytest.approx(0.5) and belief.sum() == pytest.approx(0.5)
+
+
+def test_the_estimates_cluster_is_half_a_cell_wide_at_2_m_cells():
+    big = WallMap(load_layout("grid3x3", cell_size=2.0))
+    x, y = big.layout.cell_to_world((1, 1))
+    # 10 poses of weight 0.09 at the centre and one of weight 0.1 0.8 m east, inside half a 2 m cell:
+    # the mean is x + 0.1 · 0.8 = x + 0.08 (at 1 m cells' half width, 0.5 m, it would be left out)
+    init = np.vstack([np.tile([x, y, 0.0], (10, 1)), [[x + 0.8, y, 0.0]]])
+    mcl = MCL(big, n=11, slip=0.0, init=init, seed=0)
+    mcl.pf.weights[:] = np.r_[np.full(10, 0.09), 0.1]
+    assert mcl.pose[:2].tolist() == pytest.approx([x + 0.08, y], abs=1e-12)
