@@ -73,9 +73,9 @@ class LostTravellerEnv(gym.Env):
         if start is None:
             self.s = int(self.np_random.integers(len(SQUARES) - 1))  # any square but F
         else:
-            if isinstance(start, str) and start in SQUARES:
+            if isinstance(start, str) and start in tuple(SQUARES):  # one letter: "" and "AB" are in SQUARES too
                 start = SQUARES.index(start)
-            if not isinstance(start, (int, np.integer)) or not 0 <= start < len(SQUARES):
+            if not isinstance(start, (int, np.integer)) or isinstance(start, bool) or not 0 <= start < len(SQUARES):
                 raise ValueError(f"options['start'] must be a square 'A'-'F' or 0-5, got {start!r}")
             self.s = int(start)
         return self.s, {"action_mask": self.mask[self.s].copy(), "square": SQUARES[self.s]}
