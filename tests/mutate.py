@@ -54,7 +54,7 @@ TESTS = {
     "sim/recording/writer.py": ["tests/test_recording.py"],
     "sim/recording/diff.py": ["tests/test_diff.py", "tests/test_recording.py", "tests/test_verify.py"],
     "sim/recording/wrapper.py": ["tests/test_recording.py"],
-    "sim/recording/scene.py": ["tests/test_recording.py"],
+    "sim/recording/scene.py": ["tests/test_recording.py", "tests/test_recording_mutants.py"],
     "sim/recording/provenance.py": ["tests/test_diff.py", "tests/test_recording.py", "tests/test_cli.py"],
     "learning/agents.py": ["tests/test_learning.py", "tests/test_inputs.py", "tests/test_agents.py"],
     "learning/policies.py": ["tests/test_learning.py", "tests/test_policies.py"],
