@@ -61,7 +61,7 @@ def test_one_undiscounted_stage_starts_from_the_least_reward_and_keeps_a_vector_
     # there, with its action 0; at [0.6, 0.4] resetting ties it (−6) and at [0.9, 0.1] beats it (−3)
     m = _listen_or_reset(gamma=1.0)
     res = pbvi(m, beliefs=B3, max_stages=1, seed=0)
-    assert sorted(zip(map(tuple, res.vectors.tolist()), res.actions.tolist())) == [((-6.0, -6.0), 0),
+    assert sorted(zip(map(tuple, res.vectors.tolist()), res.actions.tolist(), strict=True)) == [((-6.0, -6.0), 0),
                                                                                  ((-2.0, -12.0), 1)]
     assert [res.value(b) for b in B3] == pytest.approx([-6.0, -3.0, -6.0], abs=1e-12) and res.action(B3[2]) == 0
 
@@ -199,3 +199,76 @@ def test_belief_points_agreeing_to_9_decimals_are_one_and_are_reproducible_by_se
     assert belief_points(still, 5, seed=0).tolist() == [[1 / 3, 2 / 3]]
     m = maze_pomdp("S.\n.G\n", slip=0.2, flip=0.1)
     assert np.array_equal(belief_points(m, 10, seed=5), belief_points(m, 10, seed=5))
+
+
+def _seen_three_ways():
+    """Three states, one action that keeps the state and shows it exactly (z = s); the start belief
+    [½, ½, 0]. The only beliefs: the start, [1, 0, 0] and [0, 1, 0]."""
+    return POMDP(np.eye(3)[None], np.eye(3)[None], np.zeros((1, 3)), 0.9, [0.5, 0.5, 0.0])
+
+
+def test_belief_points_give_up_after_50_n_moves_and_draw_the_state_from_the_start_belief(monkeypatch):
+    # with a horizon of 1 every episode is one move, so the budget of 50 n moves is exactly 50 n
+    # forward steps when the beliefs run out (3 exist, 5 are asked for); and as the true state comes
+    # from the start belief, no observation is ever impossible under the filter's belief (p > 0)
+    calls = []
+    update = POMDP.update
+
+    def counted(self, b, a, z):
+        out = update(self, b, a, z)
+        calls.append(out[1])
+        return out
+
+    monkeypatch.setattr(POMDP, "update", counted)
+    B = belief_points(_seen_three_ways(), 5, seed=0, horizon=1)
+    assert sorted(map(tuple, B.tolist())) == [(0.0, 1.0, 0.0), (0.5, 0.5, 0.0), (1.0, 0.0, 0.0)]
+    assert len(calls) == 250
+    assert min(calls) == 0.5
+
+
+def test_pbvis_defaults_500_beliefs_1000_stages_and_batches_of_8(monkeypatch):
+    import learning.pbvi as mod
+
+    asked, sizes = [], []
+    points, backup = mod.belief_points, mod._backup
+    monkeypatch.setattr(mod, "belief_points", lambda model, n, **kw: asked.append(n) or points(model, n, **kw))
+    monkeypatch.setattr(mod, "_backup", lambda Bs, V, model: sizes.append(len(Bs)) or backup(Bs, V, model))
+    m = _listen_or_reset()
+    pbvi(m, seed=0, max_stages=1)
+    assert asked == [500]
+    assert sizes[0] == 8
+    # a tolerance below zero is never met (no stage lowers a value): the default limit of 1000 stages
+    res = pbvi(m, beliefs=B3[:1], tol=-1.0, seed=0)
+    assert (res.stages, res.converged) == (1000, False)
+
+
+def test_a_batch_never_backs_up_a_belief_twice(monkeypatch):
+    import learning.pbvi as mod
+
+    rows = []
+    backup = mod._backup
+    monkeypatch.setattr(mod, "_backup", lambda Bs, V, model: rows.append(Bs.copy()) or backup(Bs, V, model))
+    # 8 of 20 drawn with replacement would repeat one in 4 of 5 draws: over 5 stages, all but surely
+    m = _listen_or_reset()
+    pbvi(m, beliefs=belief_points(m, 20, seed=3), batch=8, max_stages=5, seed=1)
+    assert len(rows) >= 5 and all(len(Bs) == 8 for Bs in rows)
+    for Bs in rows:
+        assert len({r.tobytes() for r in Bs}) == len(Bs)
+
+
+def test_at_the_fixed_point_a_belief_that_kept_its_value_is_skipped(monkeypatch):
+    import learning.pbvi as mod
+
+    # γ = 0: stage 1 backs up the bound to R itself, and stage 2 gives exactly the same vectors. The
+    # same belief twice, backed up one at a time: in each stage the first backup gives the second at
+    # least its old value (exactly its old value in stage 2), so Perseus skips it: one backup a stage.
+    # The value, 0.9 · 4 − 0.1 · 6 = 3 by resetting, is far from 0 (|V| > 1), where a slack of the
+    # wrong sign would call an unchanged value a fall
+    m = _listen_or_reset(gamma=0.0)
+    calls = []
+    backup = mod._backup
+    monkeypatch.setattr(mod, "_backup", lambda Bs, V, model: calls.append(len(Bs)) or backup(Bs, V, model))
+    res = pbvi(m, beliefs=np.array([[0.9, 0.1], [0.9, 0.1]]), batch=1, seed=0)
+    assert (res.stages, res.converged) == (2, True)
+    assert res.value(np.array([0.9, 0.1])) == pytest.approx(3.0, abs=1e-12)
+    assert calls == [1, 1]
