@@ -1,0 +1,200 @@
+"""The cart's system identification, LQR control, linear model and closed loop, worked by hand
+(the mutation triage of estimation/cart/sysid.py, control.py, model.py and closed_loop.py)."""
+
+import dataclasses
+import math
+import re
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from filterpy.kalman import KalmanFilter
+
+import estimation.cart.compare as compare
+import estimation.cart.sysid as sysid
+from estimation.cart import SCENARIOS, CartProblem, CartRun
+from estimation.mcmc import MCMCResult, effective_sample_size
+from sim.worlds import model_path
+
+
+def raises(message):
+    return pytest.raises(ValueError, match="^" + re.escape(message) + "$")
+
+
+@pytest.fixture(scope="module")
+def short():
+    """The Gaussian scenario cut to 6 steps (fast), and its run of seed 3."""
+    problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], steps=6))
+    return problem, problem.simulate([3])[0]
+
+
+@pytest.fixture(scope="module")
+def other_cart(tmp_path_factory):
+    """models/cart.xml with another mass (3 kg), damping (0.7 N s/m), step (0.02 s) and sensor σ (0.03 m)."""
+    text = model_path("cart.xml").read_text()
+    for old, new in (('timestep="0.01"', 'timestep="0.02"'), ('damping="1.0"', 'damping="0.7"'),
+                     ('mass="2.0"', 'mass="3.0"'), ('noise="0.05"', 'noise="0.03"')):
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path_factory.mktemp("cart") / "cart.xml"
+    path.write_text(text)
+    return str(path)
+
+
+def _run(problem, controls, measurements, x0, P0):
+    n = len(controls)
+    return CartRun(problem.scenario, 0, np.zeros((n, 2)), np.asarray(controls, dtype=float),
+                   np.asarray(measurements, dtype=float).reshape(n, 1), np.arange(n) * 0.05, np.asarray(x0, float),
+                   np.asarray(P0, float), np.random.SeedSequence(0))
+
+
+# -- sysid ------------------------------------------------------------------------------------------------
+def test_kalman_loglik_is_the_sum_of_the_innovations_log_densities_by_hand(short):
+    problem, _ = short
+    from estimation.cart import linear_cart
+    b, sigma = 1.7, 0.08
+    lin = linear_cart(problem.model, problem.scenario.frame_skip, damping=b)
+    Q = lin.Q(problem.scenario.disturbance_std)
+    x0, P0 = np.array([0.2, -0.1]), np.diag([0.04, 0.09])
+    run = _run(problem, [1.5, -2.0, 0.5], [0.25, 0.21, 0.1], x0, P0)
+    # predict x = F x + G u, P = F P Fᵀ + Q; then y = z − x₀, S = P₀₀ + σ², K = P[:, 0] / S;
+    # each step adds −½ (y²/S + log S + log 2π)
+    x, P, want = x0.copy(), P0.copy(), 0.0
+    for u, z in zip(run.controls, run.measurements[:, 0], strict=True):
+        x, P = lin.F @ x + lin.G * u, lin.F @ P @ lin.F.T + Q
+        y, S = z - x[0], P[0, 0] + sigma * sigma
+        want += -0.5 * (y * y / S + math.log(S) + math.log(2 * math.pi))
+        K = P[:, 0] / S
+        x, P = x + K * y, P - np.outer(K, P[0, :])
+    got = sysid.kalman_loglik(problem, run, b, sigma)
+    assert got == pytest.approx(want, rel=1e-10)
+    # a filter handed in (identify reuses one) is reset to the run's start: a stale one gives the same
+    stale = KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
+    stale.x, stale.P = np.array([5.0, 5.0]), np.eye(2) * 100
+    assert sysid.kalman_loglik(problem, run, b, sigma, stale) == pytest.approx(want, rel=1e-10)
+    assert run.x0_mean.tolist() == [0.2, -0.1] and run.P0.tolist() == [[0.04, 0.0], [0.0, 0.09]]
+
+
+def test_a_posteriors_summary_and_table_by_hand(short):
+    problem, _ = short
+    # 41 evenly spaced samples: numpy's linear quantiles 0.025 and 0.975 sit at indices 1 and 39 exactly
+    damping = np.linspace(0.5, 2.5, 41)[::-1].copy()  # 2.45 and 0.55: the order of the chain does not matter
+    sigma = np.linspace(0.01, 0.09, 41)
+    post = sysid.Posterior(damping, sigma, 1.0, 0.05, MCMCResult(np.log(np.column_stack([damping, sigma])), 0.3456))
+    s = post.summary()
+    assert s["damping"] == pytest.approx({"mean": 1.5, "lo": 0.55, "hi": 2.45, "true": 1.0,
+                                          "ess": effective_sample_size(damping)})
+    assert s["sigma"] == pytest.approx({"mean": 0.05, "lo": 0.012, "hi": 0.088, "true": 0.05,
+                                        "ess": effective_sample_size(sigma)})
+    assert s["acceptance_rate"] == 0.3456
+    ess_b, ess_s = effective_sample_size(damping), effective_sample_size(sigma)
+    assert post.table() == (
+        "| parameter | true (models/cart.xml) | posterior mean | 95% credible interval | ESS |\n"
+        "|---|---:|---:|---:|---:|\n"
+        f"| damping (N s/m) | 1 | 1.5 | [0.55, 2.45] | {ess_b:.0f} |\n"
+        f"| sigma (m) | 0.05 | 0.05 | [0.012, 0.088] | {ess_s:.0f} |\n"
+        "\nMetropolis-Hastings acceptance rate 0.35")
+    stopped = sysid.partial_posterior(problem, damping, sigma)
+    assert stopped.table().endswith("\n\nMetropolis-Hastings acceptance rate not known (the chain was stopped)")
+
+
+def test_partial_posterior_keeps_the_samples_and_refuses_bad_shapes(short):
+    problem, _ = short
+    one = sysid.partial_posterior(problem, [1.2], [0.04])  # one sample is enough
+    assert one.damping.tolist() == [1.2] and one.sigma.tolist() == [0.04]
+    assert one.chain.samples.tolist() == [[math.log(1.2), math.log(0.04)]]
+    assert math.isnan(one.chain.acceptance_rate)
+    assert (one.true_damping, one.true_sigma) == (1.0, 0.05)  # models/cart.xml's damping and σ
+    for d, s in (([[1.0]], [[0.05]]), ([1.0, 2.0], [0.05])):
+        with raises(f"damping and sigma must be 1-D arrays of the same non-zero length, got shapes "
+                    f"{np.shape(d)} and {np.shape(s)}"):
+            sysid.partial_posterior(problem, d, s)
+
+
+def test_identify_refuses_a_sensor_other_than_the_gaussian():
+    with raises("identify needs the Gaussian position sensor, scenario 'range' has 'beacon'"):
+        sysid.identify(CartProblem("range"), None, n_samples=10, burn_in=0)
+
+
+def test_identify_hands_the_chain_its_log_posterior_start_and_settings(short, monkeypatch):
+    problem, run = short
+    seen = {}
+
+    def fake_mh(log_density, x0, n_samples, **kw):
+        seen.update(log_density=log_density, x0=x0.copy(), n_samples=n_samples, **kw)
+        kw["on_chunk"] and kw["on_chunk"](100, np.log([[2.0, 0.1], [0.5, 0.02]]))
+        return MCMCResult(np.log([[2.0, 0.1], [0.5, 0.02], [1.0, 0.04]]), 0.25)
+
+    monkeypatch.setattr(sysid, "metropolis_hastings", fake_mh)
+    chunks = []
+    post = sysid.identify(problem, run, n_samples=3, burn_in=7, prior_damping=2.0, prior_sigma=0.05, seed=11,
+                          progress=True, on_chunk=lambda start, b, s: chunks.append((start, b.tolist(), s.tolist())))
+    assert seen["x0"].tolist() == pytest.approx([math.log(2.0), math.log(0.05)])
+    assert (seen["n_samples"], seen["adapt"], seen["burn_in"], seen["seed"], seen["progress"]) == (3, True, 7, 11, True)
+    assert seen["proposal_scale"].tolist() == [0.2, 0.1]
+    # log prior: −½ Σ ((θ − μ) / 1.5)², μ = log(2, 0.05); at θ = log(0.5, 0.1) that is −½ (log 4 / 1.5)² − ½ (log 2 / 1.5)²
+    theta = np.log([0.5, 0.1])
+    prior = -0.5 * (math.log(4.0) / 1.5) ** 2 - 0.5 * (math.log(2.0) / 1.5) ** 2
+    want = prior + sysid.kalman_loglik(problem, run, 0.5, 0.1)
+    assert seen["log_density"](theta) == pytest.approx(want, rel=1e-12)
+    assert want != pytest.approx(prior + sysid.kalman_loglik(problem, run, 1.0, 0.1))  # b matters (1.0 is the model's)
+    # the samples back on the natural scale, and each block as (start, dampings, sigmas)
+    assert post.damping.tolist() == pytest.approx([2.0, 0.5, 1.0]) and post.sigma.tolist() == pytest.approx(
+        [0.1, 0.02, 0.04])
+    assert (post.true_damping, post.true_sigma, post.chain.acceptance_rate) == (1.0, 0.05, 0.25)
+    assert chunks == [(100, pytest.approx([2.0, 0.5]), pytest.approx([0.1, 0.02]))]
+    # without burn-in there is nothing to adapt on; with no on_chunk the chain gets none; the defaults
+    sysid.identify(problem, run, n_samples=3, burn_in=0)
+    assert (seen["adapt"], seen["on_chunk"], seen["progress"], seen["seed"]) == (False, None, False, None)
+    assert seen["x0"].tolist() == pytest.approx([0.0, math.log(0.1)])
+    sysid.identify(problem, run, n_samples=3, burn_in=1)
+    assert seen["adapt"] is True
+
+
+def test_identify_builds_one_kalman_filter_for_the_whole_chain(short, monkeypatch):
+    # the chain evaluates its log posterior thousands of times: one filter, reset by each evaluation
+    problem, run = short
+    built = []
+
+    class Counted(KalmanFilter):
+        def __init__(self, *a, **kw):
+            built.append(kw)
+            super().__init__(*a, **kw)
+
+    def fake_mh(log_density, x0, n_samples, **kw):
+        values = [log_density(np.log([b, 0.06])) for b in (0.5, 1.5, 0.5)]
+        assert values[0] == values[2] != values[1]
+        return MCMCResult(np.zeros((1, 2)), 0.5)
+
+    monkeypatch.setattr(sysid, "KalmanFilter", Counted)
+    monkeypatch.setattr(sysid, "metropolis_hastings", fake_mh)
+    sysid.identify(problem, run, n_samples=1, burn_in=0)
+    assert len(built) == 1
+
+
+def test_tuned_vs_mistuned_runs_each_kf_on_the_fresh_runs(other_cart, monkeypatch):
+    # a cart of damping 0.7 and σ 0.03 (other_cart, below): the default mistuning is 4 × 0.7 and 0.2 × 0.03
+    problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], steps=6), model_file=other_cart)
+    calls = []
+
+    def fake_run_filter(name, tuned, run):
+        calls.append((name, tuned.assumed.damping, tuned.sensor.sigma, run.seed))
+        from estimation.cart import linear_cart
+        lin = linear_cart(problem.model, problem.scenario.frame_skip, damping=tuned.assumed.damping)
+        assert np.array_equal(tuned.assumed.F, lin.F)
+        assert np.array_equal(tuned.Q, lin.Q(0.5)) and np.array_equal(tuned.sensor.R, [[tuned.sensor.sigma ** 2]])
+        return SimpleNamespace(pos_rmse=tuned.assumed.damping + run.seed)  # a value each run makes its own
+
+    monkeypatch.setattr(compare, "run_filter", fake_run_filter)
+    post = sysid.partial_posterior(problem, np.array([1.0, 2.0, 3.0, 6.0]), np.array([0.02, 0.04, 0.06, 0.08]))
+    out = sysid.tuned_vs_mistuned(problem, post, [4, 9])
+    # the posterior means 3 and 0.05; the default mistuning 4 × b = 2.8 and 0.2 × σ = 0.006; RMSE the mean of b + seed
+    assert out == {"posterior": {"damping": 3.0, "sigma": pytest.approx(0.05), "pos_rmse": 3.0 + 6.5},
+                   "mistuned": {"damping": pytest.approx(2.8), "sigma": pytest.approx(0.006),
+                                "pos_rmse": pytest.approx(2.8 + 6.5)}}
+    assert [c[0] for c in calls] == ["kf"] * 4 and [c[3] for c in calls] == [4, 9, 4, 9]
+    assert [c[2] for c in calls] == pytest.approx([0.05, 0.05, 0.006, 0.006])  # each KF's sensor has its σ
+    assert sysid.tuned_vs_mistuned(problem, post, [4], mistuned=(0.9, 0.3))["mistuned"] == {
+        "damping": 0.9, "sigma": 0.3, "pos_rmse": 4.9}
+    with raises("seeds must name at least one seed, got none"):
+        sysid.tuned_vs_mistuned(problem, post, [])
