@@ -198,3 +198,100 @@ def test_tuned_vs_mistuned_runs_each_kf_on_the_fresh_runs(other_cart, monkeypatc
         "damping": 0.9, "sigma": 0.3, "pos_rmse": 4.9}
     with raises("seeds must name at least one seed, got none"):
         sysid.tuned_vs_mistuned(problem, post, [])
+
+
+# -- control ----------------------------------------------------------------------------------------------
+from estimation.cart.control import Tracker, excess_cost, lqr  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def lin(short):
+    return short[0].true_model
+
+
+def test_lqr_of_the_cart_solves_the_riccati_equation(lin):
+    Q, R = np.diag([30.0, 2.0]), np.array([[0.05]])
+    L, S = lqr(lin.F, lin.G, Q, R)  # G as the model gives it, shape (2,)
+    F, G = lin.F, lin.G.reshape(2, 1)
+    # S = Q + FᵀSF − FᵀSG (R + GᵀSG)⁻¹ GᵀSF, and L = (R + GᵀSG)⁻¹ GᵀSF
+    gain = np.linalg.solve(R + G.T @ S @ G, G.T @ S @ F)
+    assert np.allclose(S, Q + F.T @ S @ F - F.T @ S @ G @ gain, rtol=1e-10, atol=0)
+    assert L.shape == (1, 2) and np.allclose(L, gain, rtol=1e-12, atol=0)
+    assert np.all(np.abs(np.linalg.eigvals(F - G @ L)) < 1)
+    # two inputs (force and a second push on the velocity), a full R: L is (2, 2)
+    G2, R2 = np.column_stack([lin.G, [0.0, 0.01]]), np.array([[0.05, 0.01], [0.01, 0.2]])
+    L2, S2 = lqr(F, G2, Q, R2)
+    gain2 = np.linalg.solve(R2 + G2.T @ S2 @ G2, G2.T @ S2 @ F)
+    assert L2.shape == (2, 2) and np.allclose(L2, gain2, rtol=1e-12, atol=0)
+    assert np.allclose(S2, Q + F.T @ S2 @ F - F.T @ S2 @ G2 @ gain2, rtol=1e-10, atol=0)
+
+
+def test_lqr_takes_integer_weights_and_a_scalar_r(lin):
+    L, S = lqr(lin.F.tolist(), lin.G.tolist(), [[30, 0], [0, 2]], 1)
+    L_f, S_f = lqr(lin.F, lin.G, np.diag([30.0, 2.0]), np.array([[1.0]]))
+    assert np.allclose(L, L_f, rtol=1e-12, atol=0) and np.allclose(S, S_f, rtol=1e-12, atol=0)
+
+
+def test_the_weights_are_refused_with_the_message(lin):
+    for Q, R, message in (
+            (np.eye(3), [[0.01]], "Q must be (2, 2) and R (1, 1), got shapes (3, 3) and (1, 1)"),
+            (np.eye(2), np.eye(2), "Q must be (2, 2) and R (1, 1), got shapes (2, 2) and (2, 2)"),
+            ([[1.0, 2.0], [0.0, 1.0]], [[0.01]], "Q must be symmetric positive semi-definite, got [[1.0, 2.0], [0.0, 1.0]]"),
+            (np.diag([1.0, -1e-3]), [[0.01]], "Q must be symmetric positive semi-definite, got [[1.0, 0.0], [0.0, -0.001]]"),
+            (np.eye(2), [[0.0]], "R must be symmetric positive definite, got [[0.0]]"),
+            (np.eye(2), -0.5, "R must be symmetric positive definite, got [[-0.5]]")):
+        with raises(message):
+            Tracker(lin, Q, R, u_max=10.0)
+    with raises("R must be symmetric positive definite, got [[1.0, 0.5], [0.0, 1.0]]"):
+        lqr(lin.F, np.column_stack([lin.G, lin.G[::-1]]), np.eye(2), [[1.0, 0.5], [0.0, 1.0]])
+    # a Q with a zero eigenvalue is semi-definite: kept (the velocity left free)
+    t = Tracker(lin, np.diag([1.0, 0.0]), 0.01, u_max=10.0)
+    assert t.Q.tolist() == [[1.0, 0.0], [0.0, 0.0]] and t.R.tolist() == [[0.01]]
+    for bad in (0, -1.0, float("nan")):
+        with raises(f"u_max must be > 0, got {bad!r}"):
+            Tracker(lin, np.eye(2), 0.01, u_max=bad)
+    assert Tracker(lin, np.eye(2), 0.01, u_max=1e-9).u_max == 1e-9
+
+
+def test_the_tracker_acts_by_the_control_law_by_hand(lin):
+    Q, R = np.diag([40.0, 3.0]), 0.02
+    t = Tracker(lin, Q, R, u_max=50.0)
+    L, _ = lqr(lin.F, lin.G, Q, R)
+    assert np.array_equal(t.L, L) and t.G.shape == (2, 1) and t.u_max == 50.0 and type(t.u_max) is float
+    r, r_next, x_hat = np.array([0.3, -0.2]), np.array([0.28, -0.25]), np.array([0.35, -0.1])
+    # u = G⁺ (r' − F r) − L (x̂ − r), G⁺ = Gᵀ / (GᵀG)
+    ff = float(lin.G @ (r_next - lin.F @ r) / (lin.G @ lin.G))
+    assert t.feed_forward(r, r_next) == pytest.approx(ff, rel=1e-12)
+    u = ff - float(L[0] @ (x_hat - r))
+    assert abs(u) < 50.0
+    assert t.act(x_hat, r, r_next) == (pytest.approx(u, rel=1e-12), False)
+    # the bound itself does not count as saturation; half of it does
+    exact = t.act(x_hat, r, r_next)[0]
+    assert Tracker(lin, Q, R, u_max=abs(exact)).act(x_hat, r, r_next) == (exact, False)
+    below = Tracker(lin, Q, R, u_max=abs(u) * 0.5)
+    assert below.act(x_hat, r, r_next) == (math.copysign(abs(u) * 0.5, u), True)
+    # the excess cost of an estimate error Σ, by the formula
+    Sigma = np.array([[0.01, 0.002], [0.002, 0.03]])
+    G = lin.G.reshape(2, 1)
+    want = float(np.trace(L.T @ (G.T @ t.S @ G + R) @ L @ Sigma))
+    assert t.excess(Sigma) == pytest.approx(want, rel=1e-12) and want > 0
+
+
+def test_the_tracker_keeps_integer_weights_as_floats_and_takes_any_two_state_model():
+    # a model whose position feeds the velocity (F₁₀ ≠ 0), unlike the cart's
+    lin = SimpleNamespace(F=np.array([[1.0, 0.1], [0.3, 0.9]]), G=np.array([0.02, 0.2]))
+    t = Tracker(lin, [[4, 0], [0, 1]], 1, u_max=100.0)
+    assert t.Q.dtype == np.float64 and t.R.dtype == np.float64  # so that a weight scaled in place keeps its fractions
+    r, r_next = np.array([0.5, -1.0]), np.array([0.4, 0.2])
+    # G⁺ (r' − F r) = Gᵀ (r' − F r) / GᵀG: F r = (0.4, −0.75), r' − F r = (0, 0.95), so 0.19 / 0.0404
+    assert t.feed_forward(r, r_next) == pytest.approx(0.19 / 0.0404, rel=1e-12)
+
+
+def test_excess_cost_takes_a_flat_g_and_a_scalar_r():
+    # L² (b² S + r) σ² with L = 2, S = 3, b = 0.5, r = 0.1, σ² = 0.04: 4 · 0.85 · 0.04 = 0.136
+    assert excess_cost(np.array([[2.0]]), np.array([[3.0]]), [0.5], 0.1, [[0.04]]) == pytest.approx(0.136)
+    # two states, two inputs: G (2, 2) passed flat in row order
+    L, S, G = np.array([[1.0, 0.5], [0.0, 2.0]]), np.diag([2.0, 1.0]), np.array([[1.0, 0.0], [0.5, 1.0]])
+    R, Sigma = np.diag([0.1, 0.2]), np.diag([0.3, 0.05])
+    want = float(np.trace(L.T @ (G.T @ S @ G + R) @ L @ Sigma))
+    assert excess_cost(L, S, G.ravel(), R, Sigma) == pytest.approx(want, rel=1e-12)
