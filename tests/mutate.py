@@ -89,7 +89,7 @@ TESTS = {
     "estimation/hmm.py": ["tests/test_hmm.py"],
     "estimation/mcmc.py": ["tests/test_mcmc.py"],
     "estimation/cart/scenarios.py": ["tests/test_cart_scenarios.py", "tests/test_light_imports.py"],
-    "estimation/cart/model.py": ["tests/test_estimation.py", "tests/test_filters.py"],
+    "estimation/cart/model.py": ["tests/test_estimation.py", "tests/test_filters.py", "tests/test_cart_mutants.py"],
     "estimation/cart/compare.py": ["tests/test_estimation.py", "tests/test_smoothing.py"],
     "estimation/cart/sysid.py": ["tests/test_mcmc.py", "tests/test_cart_mutants.py"],
     "estimation/cart/control.py": ["tests/test_control.py", "tests/test_cart_mutants.py"],

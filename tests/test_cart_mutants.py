@@ -295,3 +295,86 @@ def test_excess_cost_takes_a_flat_g_and_a_scalar_r():
     R, Sigma = np.diag([0.1, 0.2]), np.diag([0.3, 0.05])
     want = float(np.trace(L.T @ (G.T @ S @ G + R) @ L @ Sigma))
     assert excess_cost(L, S, G.ravel(), R, Sigma) == pytest.approx(want, rel=1e-12)
+
+
+# -- model ------------------------------------------------------------------------------------------------
+from estimation.cart import cart_mass_damping, linear_cart  # noqa: E402
+from sim.worlds import load_model  # noqa: E402
+
+
+def test_the_linear_cart_of_implicit_damping_by_hand(other_cart):
+    model = load_model(other_cart)
+    assert cart_mass_damping(model) == (pytest.approx(3.0), 0.7)
+    # one physics step: v' = (m v + h u) / (m + h b), x' = x + h v', so with k = 1 / (m + h b)
+    # A = [[1, h m k], [0, m k]], B = [h² k, h k]; three steps F = A³, G = A² B + A B + B
+    h, m, b = 0.02, 3.0, 0.7
+    k = 1 / (m + h * b)
+    A, B = np.array([[1, h * m * k], [0, m * k]]), np.array([h * h * k, h * k])
+    lin = linear_cart(model, 3)
+    assert np.allclose(lin.F, A @ A @ A, rtol=1e-12, atol=0)
+    assert np.allclose(lin.G, A @ A @ B + A @ B + B, rtol=1e-12, atol=0)
+    assert (lin.dt, lin.mass, lin.damping) == (pytest.approx(0.06), pytest.approx(3.0), 0.7)
+    one = linear_cart(model, 1)  # the boundary: one step is A and B themselves
+    assert np.allclose(one.F, A, rtol=1e-12, atol=0) and np.allclose(one.G, B, rtol=1e-12, atol=0)
+    # an assumed mass and damping replace the model's
+    m2, b2 = 5.0, 2.5
+    k2 = 1 / (m2 + h * b2)
+    other = linear_cart(model, 1, damping=b2, mass=m2)
+    assert np.allclose(other.F, [[1, h * m2 * k2], [0, m2 * k2]], rtol=1e-12, atol=0)
+    assert np.allclose(other.G, [h * h * k2, h * k2], rtol=1e-12, atol=0) and (other.mass, other.damping) == (5.0, 2.5)
+    with raises("frame_skip must be >= 1, got 0"):
+        linear_cart(model, 0)
+    # Q = σ² G Gᵀ
+    assert np.allclose(lin.Q(0.4), 0.16 * np.outer(lin.G, lin.G), rtol=1e-12, atol=0)
+
+
+def test_a_problem_derives_what_it_is_not_given(other_cart):
+    sc = dataclasses.replace(SCENARIOS["mismatch"], frame_skip=2, disturbance_std=0.3)
+    p = CartProblem(sc, model_file=other_cart)
+    assert p.scenario is sc and p.true_model.damping == 0.7 and p.true_model.dt == pytest.approx(0.04)
+    assert p.assumed.damping == pytest.approx(4.0 * 0.7) and p.assumed.mass == pytest.approx(3.0)
+    assert np.allclose(p.assumed.F, linear_cart(p.model, 2, damping=2.8).F, rtol=1e-12, atol=0)
+    assert np.allclose(p.Q, p.assumed.Q(0.3), rtol=1e-12, atol=0)  # the assumed model's G, not the true one's
+    assert type(p.sensor).__name__ == "GaussianPosition" and p.sensor.sigma == 0.03  # σ from the MJCF's noise
+    out = CartProblem("outliers", model_file=other_cart).sensor
+    assert (type(out).__name__, out.sigma, out.p_outlier) == ("OutlierPosition", 0.03, 0.08)
+    assert CartProblem("gaussian").sensor.sigma == 0.05  # models/cart.xml by default
+    wide = dataclasses.replace(SCENARIOS["outliers"], sensor_kwargs={"sigma": 0.2, "p_outlier": 0.3})
+    assert (CartProblem(wide).sensor.sigma, CartProblem(wide).sensor.p_outlier) == (0.2, 0.3)  # the scenario's kwargs
+    given_lin, given_Q, given_sensor = linear_cart(p.model, 2, damping=9.0), np.diag([1e-3, 2e-3]), object()
+    q = CartProblem(sc, model_file=other_cart, sensor=given_sensor, assumed=given_lin, Q=given_Q)
+    assert q.assumed is given_lin and q.Q is given_Q and q.sensor is given_sensor
+    assert np.allclose(CartProblem(sc, model_file=other_cart, assumed=given_lin).Q, given_lin.Q(0.3), rtol=1e-12,
+                       atol=0)
+
+
+def test_a_simulated_run_is_the_linear_model_driven_by_its_seeded_draws(other_cart):
+    sc = dataclasses.replace(SCENARIOS["gaussian"], steps=5, frame_skip=3, control_amplitude=1.5,
+                             control_period=0.5, disturbance_std=0.3, x0_std=(0.2, 0.05))
+    p = CartProblem(sc, model_file=other_cart)
+    F, G = p.true_model.F, p.true_model.G
+    assert p.simulate([]) == []
+    runs = p.simulate([7, 12])
+    assert [r.seed for r in runs] == [7, 12] and runs[0].scenario is sc
+    t = np.arange(5) * 0.06  # steps of 3 × 0.02 s
+    u = 1.5 * np.cos(2 * math.pi * t / 0.5)
+    for run in runs:
+        truth_ss, meas_ss, filt_ss = np.random.SeedSequence(run.seed).spawn(3)
+        rng = np.random.default_rng(truth_ss)
+        x = rng.normal(0.0, (0.2, 0.05))
+        w = 0.3 * rng.standard_normal(5)
+        truth = []
+        for k in range(5):  # x_{k+1} = F x_k + G (u_k + w_k): MuJoCo's implicit damping is this model exactly
+            x = F @ x + G * (u[k] + w[k])
+            truth.append(x)
+        assert np.allclose(run.truth, truth, rtol=0, atol=1e-12) and run.truth.shape == (5, 2)
+        meas = np.random.default_rng(meas_ss)
+        z = [xk[0] + 0.03 * meas.standard_normal() for xk in truth]
+        assert run.measurements.shape == (5, 1) and np.allclose(run.measurements[:, 0], z, rtol=0, atol=1e-12)
+        assert np.allclose(run.controls, u, rtol=1e-12, atol=0) and np.allclose(run.times, t + 0.06, rtol=1e-12)
+        assert run.x0_mean.tolist() == [0.0, 0.0] and np.allclose(run.P0, np.diag([0.04, 0.0025]), rtol=1e-12)
+        assert (run.filter_seed.entropy, run.filter_seed.spawn_key) == (filt_ss.entropy, filt_ss.spawn_key) == (
+            run.seed, (2,))
+    assert not np.allclose(runs[0].truth, runs[1].truth)
+    # one seed alone gives the same run as in a batch
+    assert np.array_equal(p.simulate([12])[0].truth, runs[1].truth)
