@@ -14,12 +14,14 @@ import uuid
 
 import mujoco
 import numpy as np
+import pyarrow as pa
 import pytest
 import rerun as rr
+from test_diff import Rec, rows
 
 import sim.recording.provenance as prov
 from sim.recording import read_recording, scene, writer
-from sim.recording.diff import ROW_ID
+from sim.recording.diff import ROW_ID, Difference, diff, diff_entity
 
 S = math.sqrt(0.5)  # cos and sin of 45°: the quaternions of quarter turns
 
@@ -152,6 +154,73 @@ def test_geom_archetype_takes_plain_lists(world):
     assert fields(wall)["Mesh3D:vertex_positions"] == [[-1, -10, 0], [3, -10, 0], [3, 10, 0], [-1, 10, 0]]
     assert scene.geom_archetype(model, model.geom("tri").id, [0, 0, 0], [1, 0, 0, 0]) is None
 
+
+# ---- diff ---------------------------------------------------------------------------------------
+
+
+def test_array_values_print_every_digit_and_summarise_past_eight():
+    d = Difference("/v", "c", None, None, np.array([0.1 + 0.2, 0.5]), np.arange(9.0))
+    # 17 significant digits tell 0.1 + 0.2 from 0.3; nine values are cut to six, eight are kept whole
+    assert str(d) == "/v [c] at static: recorded [0.30000000000000004 0.5                ], other [0. 1. 2. ... 6. 7. 8.]"
+    assert str(Difference("/v", "c", None, None, np.arange(8.0), 1)) == \
+        "/v [c] at static: recorded [0. 1. 2. 3. 4. 5. 6. 7.], other 1"
+
+
+def test_metadata_keys_only_one_side_has_and_changes_at_two_depths():
+    a = {"a": 1, "config": {"gamma": 0.9, "old": True}, "gone": 3}
+    b = {"a": 2, "config": {"gamma": 0.5}}
+    [d] = diff(Rec(a), Rec(b))
+    assert d.component == "metadata a, config.gamma, config.old, gone"
+    assert d.recorded == {"a": 1, "config.gamma": 0.9, "config.old": True, "gone": 3}
+    assert d.resimulated == {"a": 2, "config.gamma": 0.5, "config.old": "(missing)", "gone": "(missing)"}
+
+
+def test_rows_compared_by_value_name_their_entity_timeline_and_step():
+    t = pa.table({"step": [3, 4], "Text:text": ["a", "b"]})
+    u = pa.table({"step": [3, 4], "Text:text": ["a", "c"]})
+    [d] = diff(Rec(temporal={"/e": t}), Rec(temporal={"/e": u}))
+    assert (d.entity, d.component, d.timeline, d.index, d.recorded, d.resimulated) == ("/e", "Text:text", "step", 4,
+                                                                                       "b", "c")
+    [d] = diff(Rec(static={"/s": {"Text:text": pa.array(["x"])}}), Rec(static={"/s": {"Text:text": pa.array(["x", "y"])}}))
+    assert (d.entity, d.component, d.timeline, d.index) == ("/s", "Text:text", None, None)
+
+
+def test_structs_and_lists_compare_as_such():
+    nan = float("nan")
+    same = pa.array([{"a": nan, "b": 1.0}])  # Arrow's own equality says NaN is not NaN: compared by value
+    assert diff(Rec(static={"/s": {"S:s": same}}), Rec(static={"/s": {"S:s": same}})) == []
+    for x, y in (([{"a": 1.0, "b": 1.0}], [{"a": 2.0, "b": 1.0}]), ([{"a": nan, "b": 1.0}], [{"a": nan, "b": 2.0}]),
+                 ([{"a": 1.0}], [{"b": 1.0}]), ([{"a": 1.0}], ["a"]), ([["a", "b"]], ["ab"]), (["ab"], [["a", "b"]])):
+        [d] = diff(Rec(static={"/s": {"S:s": pa.array(x)}}), Rec(static={"/s": {"S:s": pa.array(y)}}))
+        assert (d.entity, d.component, d.index) == ("/s", "S:s", None)
+        assert (repr(d.recorded), repr(d.resimulated)) == (repr(x[0]), repr(y[0]))  # repr: a NaN equal to itself
+
+
+def test_ignored_prefixes_end_at_a_slash():
+    a = Rec(temporal={"/camX/depth": rows([[1]]), "/cam/depth": rows([[1]])})
+    b = Rec(temporal={"/camX/depth": rows([[2]]), "/cam/depth": rows([[2]])})
+    assert [d.entity for d in diff(a, b, ignore=("/camX",))] == ["/cam/depth"]
+    assert [d.entity for d in diff(a, b, ignore=("/camX/",))] == ["/cam/depth"]
+
+
+def test_diff_entity_names_the_entity_and_is_no_prefix_by_default():
+    full, cut = Rec(temporal={"/a": rows([[1], [2], [3]])}), Rec(temporal={"/a": rows([[1], [2]])})
+    d = diff_entity(cut, full, "/a")
+    assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "rows", "2 rows", "3 rows")
+    d = diff_entity(full, cut, "/a", prefix=True)
+    assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "rows", "3 rows", "2 rows")
+    static_only = Rec(static={"/a": {"Text:text": pa.array(["x"])}})
+    d = diff_entity(static_only, Rec(static=static_only._static, temporal=full._temporal), "/a")
+    assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "rows", "0 rows", "3 rows")
+    d = diff_entity(static_only, Rec(), "/a")
+    assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "Text:text", "present", "missing")
+    with_episode = Rec(temporal={"/a": rows([[1]], episode=[0])})
+    d = diff_entity(with_episode, Rec(temporal={"/a": rows([[1]])}), "/a")
+    assert (d.entity, d.component, d.timeline, d.recorded, d.resimulated) == ("/a", "timeline episode", "episode",
+                                                                              "present", "missing")
+    d = diff_entity(Rec(temporal={"/a": rows([[1]], **{"T:t": ["x"]})}), Rec(temporal={"/a": rows([[1]])}), "/a")
+    assert (d.entity, d.component, d.timeline, d.recorded, d.resimulated) == ("/a", "T:t", "step", "present", "missing")
+
 # ---- the writer ---------------------------------------------------------------------------------
 
 
@@ -232,7 +301,7 @@ def test_the_metadata_comes_first_as_markdown_and_as_json(tmp_path, monkeypatch)
     monkeypatch.setattr(prov, "package_versions", lambda: {"numpy": "9"})
     path = tmp_path / "a" / "b" / "m.rrd"  # missing folders are made
     with writer.Recorder(path, metadata={"seed": 3, "out": tmp_path, "command": "mine"}) as rec:
-        pass
+        assert read_recording(path).metadata["seed"] == 3  # on disk before the first row: a cut copy says what ran
     assert uuid.UUID(rec.recording_id).version == 4
     # the recording id first, then the provenance, then the caller's (which win over the provenance's)
     assert list(rec.metadata.items()) == [("recording_id", rec.recording_id), ("command", "mine"), ("created", 12.5),
@@ -371,6 +440,30 @@ def test_rows_reach_the_file_after_so_long(tmp_path, monkeypatch):
         clock.now += 1.5  # the interval counts from the last flush
         rec.scalars("x", 2.0, step=2)
         assert on_disk(path) == 2
+    path = tmp_path / "d.rrd"
+    with writer.Recorder(path) as rec:  # by default, about once a second
+        clock.now += 1.0
+        rec.scalars("x", 0.0, step=0)
+        assert on_disk(path) == 0
+        clock.now += 0.001
+        rec.scalars("x", 1.0, step=1)
+        assert on_disk(path) == 2
+
+
+def test_by_default_rows_reach_the_file_every_20000(tmp_path, monkeypatch):
+    monkeypatch.setattr(writer.time, "monotonic", Clock())
+    path = tmp_path / "n.rrd"
+    with writer.Recorder(path) as rec:
+        t = rec.table({"x": ("scalars", 1, 0)}, capacity=20_001)
+        assert t.timelines == ("step", "sim_time")
+        assert rec.table({"y": ("scalars", 1, 0)}).data.shape == (4096, 1)
+        for k in range(19_999):
+            t.row(k, 0.0)[0] = k
+            rec.tick(t)
+        assert on_disk(path) == 0
+        t.row(19_999, 0.0)[0] = 19_999
+        rec.tick(t)
+        assert on_disk(path) == 20_000
 
 
 def test_a_flush_leaves_the_margin_free(tmp_path, monkeypatch):
@@ -378,12 +471,12 @@ def test_a_flush_leaves_the_margin_free(tmp_path, monkeypatch):
     with writer.Recorder(path, flush_seconds=1e9) as rec:
         for k in range(5):  # 5 rows of 3 numbers and 2 times: 5 * 5 * 8 = 200 bytes
             rec.scalars("x", [k, k, k], step=k, episode=0)
-        monkeypatch.setattr(rec, "_free", lambda: 200 + writer.DISK_MARGIN)  # exactly enough
+        monkeypatch.setattr(rec, "_free", lambda: 200 + (1 << 20))  # exactly enough with a 1 MiB margin
         rec.flush()
         assert on_disk(path) == 5
         for k in range(5, 10):
             rec.scalars("x", [k, k, k], step=k, episode=0)
-        monkeypatch.setattr(rec, "_free", lambda: 200 + writer.DISK_MARGIN - 1)
+        monkeypatch.setattr(rec, "_free", lambda: 200 + (1 << 20) - 1)
         with pytest.raises(writer.RecordingWriteError, match=re.escape(
                 f"cannot write recording {path} in {tmp_path}: no space left on device; what was written before "
                 "is kept")):
