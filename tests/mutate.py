@@ -93,6 +93,7 @@ TESTS = {
     "estimation/cart/model.py": ["tests/test_estimation.py", "tests/test_filters.py", "tests/test_cart_mutants.py"],
     "estimation/cart/compare.py": ["tests/test_estimation.py", "tests/test_smoothing.py"],
     "estimation/cart/sysid.py": ["tests/test_mcmc.py", "tests/test_cart_mutants.py"],
+    "estimation/cart/closed_loop.py": ["tests/test_control.py", "tests/test_cart_mutants.py"],
     "estimation/cart/control.py": ["tests/test_control.py", "tests/test_cart_mutants.py"],
     "estimation/maze/mcl.py": ["tests/test_mcl.py", "tests/test_active_localisation.py", "tests/test_mcl_mutants.py"],
     "estimation/maze/active.py": ["tests/test_active_localisation.py"],

@@ -4,17 +4,23 @@
 import dataclasses
 import math
 import re
+import warnings
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
+import estimation.cart.closed_loop as closed_loop
 import estimation.cart.compare as compare
 import estimation.cart.sysid as sysid
 from estimation.cart import SCENARIOS, CartProblem, CartRun
+from estimation.cart.compare import filter_for
+from estimation.cart.control import Tracker, excess_cost, lqr
+from estimation.cart.model import cart_mass_damping, linear_cart
 from estimation.mcmc import MCMCResult, effective_sample_size
-from sim.worlds import model_path
+from estimation.smoothing import FixedLag
+from sim.worlds import load_model, model_path
 
 
 def raises(message):
@@ -51,7 +57,6 @@ def _run(problem, controls, measurements, x0, P0):
 # -- sysid ------------------------------------------------------------------------------------------------
 def test_kalman_loglik_is_the_sum_of_the_innovations_log_densities_by_hand(short):
     problem, _ = short
-    from estimation.cart import linear_cart
     b, sigma = 1.7, 0.08
     lin = linear_cart(problem.model, problem.scenario.frame_skip, damping=b)
     Q = lin.Q(problem.scenario.disturbance_std)
@@ -179,7 +184,6 @@ def test_tuned_vs_mistuned_runs_each_kf_on_the_fresh_runs(other_cart, monkeypatc
 
     def fake_run_filter(name, tuned, run):
         calls.append((name, tuned.assumed.damping, tuned.sensor.sigma, run.seed))
-        from estimation.cart import linear_cart
         lin = linear_cart(problem.model, problem.scenario.frame_skip, damping=tuned.assumed.damping)
         assert np.array_equal(tuned.assumed.F, lin.F)
         assert np.array_equal(tuned.Q, lin.Q(0.5)) and np.array_equal(tuned.sensor.R, [[tuned.sensor.sigma ** 2]])
@@ -201,7 +205,6 @@ def test_tuned_vs_mistuned_runs_each_kf_on_the_fresh_runs(other_cart, monkeypatc
 
 
 # -- control ----------------------------------------------------------------------------------------------
-from estimation.cart.control import Tracker, excess_cost, lqr  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -298,8 +301,6 @@ def test_excess_cost_takes_a_flat_g_and_a_scalar_r():
 
 
 # -- model ------------------------------------------------------------------------------------------------
-from estimation.cart import cart_mass_damping, linear_cart  # noqa: E402
-from sim.worlds import load_model  # noqa: E402
 
 
 def test_the_linear_cart_of_implicit_damping_by_hand(other_cart):
@@ -378,3 +379,214 @@ def test_a_simulated_run_is_the_linear_model_driven_by_its_seeded_draws(other_ca
     assert not np.allclose(runs[0].truth, runs[1].truth)
     # one seed alone gives the same run as in a batch
     assert np.array_equal(p.simulate([12])[0].truth, runs[1].truth)
+
+
+# -- closed loop ------------------------------------------------------------------------------------------
+
+
+class _Scripted:
+    """A controller that plays given forces and records what it was asked."""
+
+    def __init__(self, forces, Q=((3.0, 0.0), (0.0, 0.5)), R=((0.2,),)):
+        self.forces, self.Q, self.R, self.asked = list(forces), np.array(Q), np.array(R), []
+
+    def act(self, x_hat, r, r_next):
+        self.asked.append((np.array(x_hat, dtype=float), tuple(r), tuple(r_next)))
+        u = self.forces[len(self.asked) - 1]
+        return u, abs(u) > 2.0
+
+
+class _Watched:
+    """Cart-v0 seen through: each step's info and action kept; a reading made NaN, or a truncation, on cue."""
+
+    def __init__(self, env, nan_at=(), truncate_at=None):
+        self.env, self.nan_at, self.truncate_at, self.infos, self.actions = env, nan_at, truncate_at, [], []
+        self.dt = env.dt
+
+    def target_at(self, t):
+        return self.env.target_at(t)
+
+    def _keep(self, info):
+        if len(self.infos) in self.nan_at:
+            info = {**info, "measurement": np.full(1, np.nan)}
+        self.infos.append(info)
+        return info
+
+    def reset(self, seed=None, options=None):
+        self.reset_args = (seed, options)
+        obs, info = self.env.reset(seed=seed, options=options)
+        return obs, self._keep(info)
+
+    def step(self, action):
+        self.actions.append(action)
+        obs, rew, term, trunc, info = self.env.step(action)
+        return obs, rew, term, trunc or len(self.actions) == self.truncate_at, self._keep(info)
+
+
+@pytest.fixture
+def ticking(monkeypatch):
+    """closed_loop's clock made a counter: each perf_counter() call one second later."""
+    count = iter(range(10**6))
+    monkeypatch.setattr(closed_loop, "time", SimpleNamespace(perf_counter=lambda: float(next(count))))
+
+
+def test_the_truth_loop_acts_on_the_state_and_costs_by_hand(short, ticking):
+    problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], x0_std=(0.3, 0.05)))
+    forces = [1.5, -2.5, 0.75, 3.0, -0.5]
+    ctl = _Scripted(forces)
+    env = _Watched(closed_loop.make_env(problem, disturbance_std=0.0))
+    run = closed_loop.run_loop(problem, "truth", ctl, seed=5, steps=5, env=env)
+    # the start: x0 ~ N(0, 0.3²) from the seed's first child, at rest
+    x0 = np.random.default_rng(np.random.SeedSequence(5).spawn(2)[0]).normal(0.0, 0.3)
+    assert env.reset_args == (5, {"x0": x0}) and run.truth[0].tolist() == [x0, 0.0]
+    # no disturbance: x_{k+1} = F x_k + G u_k, the force as the float32 action Cart-v0 took
+    F, G = problem.true_model.F, problem.true_model.G
+    x = run.truth[0]
+    for k in range(4):
+        x = F @ x + G * float(np.float32(forces[k]))
+        assert np.allclose(run.truth[k + 1], x, rtol=0, atol=1e-12)
+    assert [a.dtype for a in env.actions] == [np.float32] * 5 and [a.tolist() for a in env.actions] == [
+        [np.float32(u)] for u in forces]
+    # the sine target, A = 1 m, period 4 s: r(t) = (sin(π t / 2), π/2 cos(π t / 2)), t = 0.05 k
+    t = 0.05 * np.arange(5)
+    ref = np.column_stack([np.sin(np.pi * t / 2), np.pi / 2 * np.cos(np.pi * t / 2)])
+    assert np.allclose(run.reference, ref, rtol=0, atol=1e-12)
+    nxt = np.column_stack([np.sin(np.pi * (t + 0.05) / 2), np.pi / 2 * np.cos(np.pi * (t + 0.05) / 2)])
+    for k, (x_hat, r, r_next) in enumerate(ctl.asked):
+        assert np.array_equal(x_hat, run.truth[k]) and np.allclose(r, ref[k]) and np.allclose(r_next, nxt[k])
+    assert np.array_equal(run.estimate, run.truth) and np.array_equal(run.filtered, run.truth)
+    assert run.forces.tolist() == forces and run.saturated.tolist() == [False, True, False, True, False]
+    assert run.forces[run.saturated].tolist() == [-2.5, 3.0]  # a mask that picks the saturated steps
+    # cost eᵀQe + R u², Q = diag(3, 0.5), R = 0.2 (the controller's)
+    e = run.truth - ref
+    costs = 3.0 * e[:, 0] ** 2 + 0.5 * e[:, 1] ** 2 + 0.2 * np.square(forces)
+    assert np.allclose(run.costs, costs, rtol=1e-12, atol=0)
+    assert (run.scenario, run.estimator, run.seed) == ("gaussian", "truth", 5)
+    # the summaries: mean cost, RMS and max |x − r|, the estimator's RMSE (0 on the truth)
+    assert run.cost == pytest.approx(costs.mean(), rel=1e-12)
+    assert run.rms_error == pytest.approx(math.sqrt(np.mean(e[:, 0] ** 2)), rel=1e-12)
+    assert run.max_error == pytest.approx(np.abs(e[:, 0]).max(), rel=1e-12) and run.estimator_rmse == 0.0
+    # five clock reads a step (t0, t1, t2, t3 and the end): estimator 2 s a step, controller 1 s
+    assert (run.seconds_estimator, run.seconds_controller) == (10.0, 5.0)
+    # Q and R given weigh the cost instead
+    again = closed_loop.run_loop(problem, "truth", _Scripted(forces), seed=5, steps=5, disturbance_std=0.0,
+                                 Q=np.diag([1.0, 2.0]), R=[[0.4]])
+    assert np.allclose(again.costs, e[:, 0] ** 2 + 2.0 * e[:, 1] ** 2 + 0.4 * np.square(forces), rtol=1e-12, atol=0)
+
+
+def test_a_filter_in_the_loop_is_updated_then_acted_on_then_predicted(ticking):
+    problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], x0_std=(0.3, 0.05)))
+    forces = [1.0, -0.5, 2.5, 0.25, -1.0, 0.5]
+    ctl = _Scripted(forces)
+    env = _Watched(closed_loop.make_env(problem), nan_at=(2,), truncate_at=5)
+    run = closed_loop.run_loop(problem, "kf", ctl, seed=8, steps=6, env=env)
+    assert len(run.truth) == len(run.forces) == len(run.costs) == len(run.saturated) == 5  # truncated at step 5
+    # the truncated step's update and control are timed (the per-step time divides by 5 steps); no predict follows
+    assert (run.seconds_estimator, run.seconds_controller) == (9.0, 5.0)
+    # the same KF by hand: prior N(0, diag(0.3², 0.05²)), the reading (none when NaN), act, predict
+    kf = filter_for("kf", problem, np.zeros(2), np.diag([0.09, 0.0025]), seed=np.random.SeedSequence(8).spawn(2)[1])
+    for k in range(5):
+        z = env.infos[k]["measurement"]
+        kf.update(None if k == 2 else z)
+        assert np.allclose(run.filtered[k], kf.x, rtol=1e-12, atol=0) and np.array_equal(ctl.asked[k][0], run.filtered[k])
+        assert np.array_equal(run.truth[k], env.infos[k]["truth"])
+        kf.predict(float(np.float32(forces[k])))
+    assert np.array_equal(run.estimate, run.filtered)
+    assert run.estimator_rmse == pytest.approx(math.sqrt(np.mean((run.filtered[:, 0] - run.truth[:, 0]) ** 2)))
+
+
+def test_a_lagged_estimate_is_the_smoothers_l_steps_back():
+    problem = CartProblem("gaussian")
+    forces = [1.0, -0.5, 2.5, 0.25, -1.0, 0.5]
+    ctl = _Scripted(forces)
+    env = _Watched(closed_loop.make_env(problem))
+    run = closed_loop.run_loop(problem, "lag:2", ctl, seed=4, steps=6, n_particles=40, env=env)
+    pf = filter_for("pf", problem, np.zeros(2), np.diag([0.01, 0.01]), seed=np.random.SeedSequence(4).spawn(2)[1],
+                    n_particles=40)
+    lag = FixedLag(2)
+    for k in range(6):
+        pf.update(env.infos[k]["measurement"])
+        assert np.array_equal(run.filtered[k], pf.x)
+        lag(k, pf)
+        # before two steps have passed, the estimate of the first state given all so far
+        want = lag.estimates[k - 2] if k >= 2 else lag._estimate(k)
+        assert np.array_equal(run.estimate[k], want) and np.array_equal(ctl.asked[k][0], want)
+        pf.predict(float(np.float32(forces[k])))
+    assert not np.array_equal(run.estimate, run.filtered)
+
+
+def test_run_loop_makes_its_env_with_the_target_and_its_filter_with_1000_particles(monkeypatch):
+    problem = CartProblem("gaussian")
+    made = []
+
+    def spy(name, problem, x0, P0, **kw):
+        made.append((name, kw["n_particles"]))
+        return filter_for(name, problem, x0, P0, **kw)
+
+    monkeypatch.setattr(closed_loop, "filter_for", spy)
+    run = closed_loop.run_loop(problem, "pf", _Scripted([0.5, 0.5]), seed=2, steps=2, target="waypoints")
+    assert made == [("pf", 1000)]
+    # the waypoints of Cart-v0 reset with the run's seed: the target moves from 0 towards the first one in 4 s
+    env = closed_loop.make_env(problem, target="waypoints")
+    env.reset(seed=2)
+    assert np.allclose(run.reference, [env.target_at(0.0), env.target_at(0.05)], rtol=1e-12, atol=0)
+    assert run.reference[0].tolist() == [0.0, env._waypoints[1] / 4.0]
+
+
+def test_run_loop_refuses_an_estimator_the_scenario_does_not_admit():
+    with raises("kf does not apply to scenario 'range' (its sensor is beacon)"):
+        closed_loop.run_loop(CartProblem("range"), "kf", _Scripted([0.0]), seed=0, steps=1)
+
+
+def test_make_env_takes_the_scenarios_settings():
+    sc = dataclasses.replace(SCENARIOS["outliers"], frame_skip=3, disturbance_std=0.7)
+    env = closed_loop.make_env(CartProblem(sc))
+    assert type(env).__name__ == "CartEnv"  # unwrapped: no time limit
+    assert (env.target, env.amplitude, env.period, env.frame_skip, env.disturbance_std) == ("sine", 1.0, 4.0, 3, 0.7)
+    assert env.dt == pytest.approx(0.03) and type(env.sensor).__name__ == "OutlierPosition"
+    assert (env.sensor.p_outlier, env.sensor.low, env.sensor.high) == (0.08, -4.0, 4.0)
+    other = closed_loop.make_env(CartProblem(sc), target="waypoints", disturbance_std=0.0, amplitude=0.5, period=2.0)
+    assert (other.target, other.amplitude, other.period, other.disturbance_std) == ("waypoints", 0.5, 2.0, 0.0)
+
+
+def _loop(seed, estimate, truth, costs=None):
+    return SimpleNamespace(seed=seed, estimate=np.asarray(estimate, float), truth=np.asarray(truth, float),
+                           costs=np.asarray(costs if costs is not None else np.zeros(len(truth)), float))
+
+
+def test_measured_sigma_pools_the_errors_after_burn_in_by_hand():
+    truth = np.zeros((4, 2))
+    # errors after burn-in 1: (1, 0), (−1, 2), (0, −2) and, from the second run, (2, 2), (−2, −2), (0, 0)
+    a = _loop(0, [[50.0, 50.0], [1.0, 0.0], [-1.0, 2.0], [0.0, -2.0]], truth)
+    b = _loop(1, [[-9.0, 9.0], [2.0, 2.0], [-2.0, -2.0], [0.0, 0.0]], truth)
+    # mean 0; Σ = Σ e eᵀ / 5: xx = (1 + 1 + 4 + 4) / 5 = 2, vv = (4 + 4 + 4 + 4) / 5 = 3.2, xv = (−2 + 4 + 4) / 5 = 1.2
+    assert closed_loop.measured_sigma([a, b], burn_in=1) == pytest.approx(np.array([[2.0, 1.2], [1.2, 3.2]]))
+    # three errors are the fewest a covariance is taken from (burn-in 20 by default)
+    est = np.arange(46.0).reshape(23, 2) ** 2 / 100
+    assert closed_loop.measured_sigma([_loop(0, est, np.zeros((23, 2)))]) == pytest.approx(np.cov(est[20:].T))
+    with raises("measured_sigma needs runs longer than burn_in = 20"):
+        closed_loop.measured_sigma([_loop(0, est[:22], np.zeros((22, 2)))])
+    with raises("measured_sigma needs runs longer than burn_in = 2"):
+        closed_loop.measured_sigma([a], burn_in=2)
+
+
+def test_paired_excess_pairs_each_run_with_its_seeds_truth_by_hand():
+    # costs after burn-in 1: run means 3, 6, 2; truth means (by seed) 1, 2, 1: d = 2, 4, 1
+    runs = [_loop(7, [[0, 0]] * 3, [[0, 0]] * 3, [100.0, 2.0, 4.0]),
+            _loop(3, [[0, 0]] * 3, [[0, 0]] * 3, [100.0, 6.0, 6.0]),
+            _loop(5, [[0, 0]] * 3, [[0, 0]] * 3, [-50.0, 1.0, 3.0])]
+    truth = [_loop(3, [[0, 0]] * 3, [[0, 0]] * 3, [9.0, 1.0, 3.0]), _loop(5, [[0, 0]] * 3, [[0, 0]] * 3, [0.0, 1.0, 1.0]),
+             _loop(7, [[0, 0]] * 3, [[0, 0]] * 3, [0.0, 0.5, 1.5])]
+    # mean 7/3; sample sd √(((2 − 7/3)² + (4 − 7/3)² + (1 − 7/3)²) / 2) = √(7/3); CI 1.96 · sd / √3
+    mean, ci = closed_loop.paired_excess(runs, truth, burn_in=1)
+    assert mean == pytest.approx(7 / 3) and ci == pytest.approx(1.96 * math.sqrt(7 / 3) / math.sqrt(3))
+    mean, ci = closed_loop.paired_excess(runs[:2], truth, burn_in=1)  # two seeds: d = 2, 4, sd √2
+    assert mean == pytest.approx(3.0) and ci == pytest.approx(1.96 * math.sqrt(2) / math.sqrt(2))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # one seed: no interval, and no warning from a spread of one value
+        mean, ci = closed_loop.paired_excess(runs[:1], truth, burn_in=1)
+    assert mean == pytest.approx(2.0) and math.isnan(ci)
+    # the default burn-in of 20 steps
+    long = [_loop(0, np.zeros((22, 2)), np.zeros((22, 2)), [1000.0] * 20 + [3.0, 5.0])]
+    assert closed_loop.paired_excess(long, [_loop(0, np.zeros((22, 2)), np.zeros((22, 2)), np.ones(22))]) == (
+        pytest.approx(3.0), pytest.approx(math.nan, nan_ok=True))

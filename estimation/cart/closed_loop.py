@@ -125,6 +125,8 @@ def run_loop(problem: CartProblem, estimator: str, controller, *, seed: int, ste
         e = x_true - r
         truth[k], ref[k], used[k], forces[k], sat[k] = x_true, r, x_hat, u, saturated
         costs[k] = float(e @ Q @ e) + R * u * u
+        t_est += t1 - t0  # counted before the step: a run cut short keeps its last step's times
+        t_ctrl += t2 - t1
         _, _, _, truncated, info = env.step(np.array([u], dtype=np.float32))
         if truncated:  # unstable physics: the run ends here
             T = k + 1
@@ -132,8 +134,7 @@ def run_loop(problem: CartProblem, estimator: str, controller, *, seed: int, ste
         t3 = time.perf_counter()
         if f is not None:
             f.predict(float(np.float32(u)))  # the force the env applied: the float32 action
-        t_est += (t1 - t0) + (time.perf_counter() - t3)
-        t_ctrl += t2 - t1
+        t_est += time.perf_counter() - t3
     return LoopRun(sc.name, estimator, seed, truth[:T], ref[:T], used[:T], filt[:T], forces[:T], costs[:T], sat[:T],
                    t_est, t_ctrl)
 
