@@ -122,6 +122,8 @@ TESTS = {
 #: test that records and renders there hangs until mutmut times it out, a spurious "timeout"
 ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py": "forkserver",
              **{f"testbed/sweep/{m}.py": "forkserver" for m in ("spec", "grid", "aggregate", "store")}}
+# the envs' survivors reach the render and AsyncVectorEnv tests, which hang in a forked worker
+ISOLATION.update({m: "forkserver" for m in ("sim/worlds.py", "sim/cart_env.py", "sim/maze_env.py")})
 
 COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]
 
