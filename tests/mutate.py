@@ -51,7 +51,7 @@ TESTS = {
     "sim/video.py": ["tests/test_video.py", "tests/test_record_video.py"],
     "sim/drawing.py": ["tests/test_video.py"],
     "sim/recording/reader.py": ["tests/test_recording.py", "tests/test_export.py"],
-    "sim/recording/writer.py": ["tests/test_recording.py"],
+    "sim/recording/writer.py": ["tests/test_recording.py", "tests/test_recording_mutants.py"],
     "sim/recording/diff.py": ["tests/test_diff.py", "tests/test_recording.py", "tests/test_verify.py",
                               "tests/test_recording_mutants.py"],
     "sim/recording/wrapper.py": ["tests/test_recording.py"],

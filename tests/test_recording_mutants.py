@@ -1,9 +1,13 @@
-"""sim.recording's provenance, scene, diff and writer, checked value by value against hand-worked ones.
+"""sim.recording's scene, diff and writer, checked value by value against hand-worked ones.
 
 The scene is logged into a stand-in recorder (it only calls ``static``), so each archetype's
 components are read back exactly: a small model with every drawn geom type, rotations that tell
 a matrix from its transpose, colours out of range, unnamed geoms and bodies, and a mesh and a
-height field that are not drawn.
+height field that are not drawn. diff runs on tests/test_diff.py's stand-in recording. The
+writer writes real files, read back (with the writer still open, as a killed run leaves them)
+to see when rows reach the disk: a full table, so many rows, so long on a clock moved by hand;
+and the free-space check at its exact boundary, every error's whole message, the metadata's
+text and how a run ended.
 """
 
 import math
@@ -17,6 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pytest
 import rerun as rr
+from rerun.chunk import RrdReader
 from test_diff import Rec, rows
 
 import sim.recording.provenance as prov
@@ -275,7 +280,7 @@ def test_a_step_table_sends_each_entity_at_its_own_offset(tmp_path):
     with writer.Recorder(path) as rec:
         t = rec.table({"a": ("scalars", 2, 0), "p": ("pose", 7, 1)}, capacity=8, timelines=("step", "sim_time", "episode"))
         for k in range(3):  # poses as MuJoCo gives them: position, then w, x, y, z
-            t.row(k, 0.25 * k, 7)[:] = [k, -k, 10 + k, 20, 30, 0.5, 0.5, 0.5, 0.5 + k]
+            t.row(k, 0.25 * k, 7)[:] = [k, -k, 10 + k, 20, 30, 0.1 + k, 0.2, 0.3, 0.4]
             rec.tick(t)
         rec.flush()
         assert t.n == 0
@@ -291,7 +296,7 @@ def test_a_step_table_sends_each_entity_at_its_own_offset(tmp_path):
     assert r.table("/p").column("episode").to_pylist() == [8, 8, 8]
     assert r.table("/p").column("sim_time").cast("int64").to_pylist() == [0, 250_000_000, 500_000_000]
     assert trans.tolist() == [[10, 20, 30], [11, 20, 30], [12, 20, 30]]
-    assert quat.tolist() == [[0.5, 0.5, 0.5 + k, 0.5] for k in range(3)]  # xyzw
+    assert np.allclose(quat, [[0.2, 0.3, 0.4, 0.1 + k] for k in range(3)], atol=1e-6)  # x, y, z, w (float32)
 
 
 def test_the_metadata_comes_first_as_markdown_and_as_json(tmp_path, monkeypatch):
@@ -315,6 +320,9 @@ def test_the_metadata_comes_first_as_markdown_and_as_json(tmp_path, monkeypatch)
     assert r.static("/meta")["TextDocument:media_type"].to_pylist() == [["text/markdown"]]
     assert r.static("/meta/json")["TextDocument:media_type"].to_pylist() == [["text/plain"]]
     assert r.status == {"status": "complete"}
+    # the file's own recording id (the viewer's) is the metadata's
+    [store] = RrdReader(str(path)).recordings()
+    assert (store.application_id, store.recording_id) == ("testbed", rec.recording_id)
 
 
 def test_a_recording_that_cannot_be_saved_says_where(tmp_path):
@@ -364,7 +372,7 @@ def test_buffered_rows_and_poses(tmp_path):
         for k in range(3):
             rec.scalars("x", [k, 2 * k], step=k, episode=1)
             rec.scalars("n", 0.5 * k, step=k)  # a number: a row of one
-            rec.pose("p", [k, 0, 1], [0.5, 0.5, 0.5, 0.5 + k], step=k)  # MuJoCo's w, x, y, z
+            rec.pose("p", [k, 0, 1], [0.1 + k, 0.2, 0.3, 0.4], step=k)  # MuJoCo's w, x, y, z
         with pytest.raises(ValueError, match=re.escape("x: rows of width 2 at ('step', 'episode'), got width 1 at "
                                                        "('step', 'episode')")):
             rec.scalars("x", [1.0], step=3, episode=1)
@@ -377,7 +385,7 @@ def test_buffered_rows_and_poses(tmp_path):
     assert r.series("/n")[1].tolist() == [[0], [0.5], [1]]
     idx, trans, quat = r.poses("/p")
     assert idx.tolist() == [0, 1, 2] and trans.tolist() == [[0, 0, 1], [1, 0, 1], [2, 0, 1]]
-    assert quat.tolist() == [[0.5, 0.5, 0.5 + k, 0.5] for k in range(3)]  # x, y, z, w
+    assert np.allclose(quat, [[0.2, 0.3, 0.4, 0.1 + k] for k in range(3)], atol=1e-6)  # x, y, z, w (float32)
 
 
 def on_disk(path, entity="/x") -> int:
@@ -510,12 +518,13 @@ def test_a_file_writer_that_stops_is_named(tmp_path, monkeypatch):
             f"cannot write recording {path} in {tmp_path}: the file writer stopped (writer gone); what was written "
             "before is kept")):
         rec.flush()
-    # the same failure with the disk all but full: told as a full disk
-    monkeypatch.setattr(rec, "_failed", False)
-    free = iter([10**12, writer.DISK_MARGIN - 1])
-    monkeypatch.setattr(rec, "_free", lambda: next(free))
-    with pytest.raises(writer.RecordingWriteError, match=re.escape("no space left on device")):
-        rec.flush()
+    # the same failure with less than the 1 MiB margin left: told as a full disk; with the margin left, not
+    for left, why in (((1 << 20) - 1, "no space left on device"), (1 << 20, "the file writer stopped (writer gone)")):
+        monkeypatch.setattr(rec, "_failed", False)
+        free = iter([10**12, left])  # the check before the flush, then the one that explains its failure
+        monkeypatch.setattr(rec, "_free", lambda free=free: next(free))
+        with pytest.raises(writer.RecordingWriteError, match=re.escape(f"{tmp_path}: {why}; what")):
+            rec.flush()
     monkeypatch.setattr(rec.rec, "flush", real)
     rec.close()
 
@@ -530,6 +539,14 @@ def test_how_a_run_ended(tmp_path):
         with writer.Recorder(tmp_path / "e.rrd"):
             raise ValueError()  # no message: the exception's name
     assert read_recording(tmp_path / "e.rrd").status == {"status": "failed", "error": "ValueError"}
+    rec = writer.Recorder(tmp_path / "done.rrd")
+    assert rec.closed is False
+    rec.close()
+    r = read_recording(tmp_path / "done.rrd")
+    assert r.status == {"status": "complete"}  # by default
+    # static, like the metadata: how the run ended, at any time the viewer shows
+    assert r.static("/meta/status")["TextDocument:media_type"].to_pylist() == [["text/plain"]]
+    assert r.table("/meta/status") is None
     rec = writer.Recorder(tmp_path / "c.rrd")
     rec.progress["episode"] = 2
     rec.close("interrupted", episode=5, note=tmp_path)  # the detail after the progress; anything as text
