@@ -178,7 +178,7 @@ def test_identify_builds_one_kalman_filter_for_the_whole_chain(short, monkeypatc
 
 
 def test_tuned_vs_mistuned_runs_each_kf_on_the_fresh_runs(other_cart, monkeypatch):
-    # a cart of damping 0.7 and σ 0.03 (other_cart, below): the default mistuning is 4 × 0.7 and 0.2 × 0.03
+    # a cart of damping 0.7 and σ 0.03 (other_cart, above): the default mistuning is 4 × 0.7 and 0.2 × 0.03
     problem = CartProblem(dataclasses.replace(SCENARIOS["gaussian"], steps=6), model_file=other_cart)
     calls = []
 
@@ -205,8 +205,6 @@ def test_tuned_vs_mistuned_runs_each_kf_on_the_fresh_runs(other_cart, monkeypatc
 
 
 # -- control ----------------------------------------------------------------------------------------------
-
-
 @pytest.fixture(scope="module")
 def lin(short):
     return short[0].true_model
@@ -301,8 +299,6 @@ def test_excess_cost_takes_a_flat_g_and_a_scalar_r():
 
 
 # -- model ------------------------------------------------------------------------------------------------
-
-
 def test_the_linear_cart_of_implicit_damping_by_hand(other_cart):
     model = load_model(other_cart)
     assert cart_mass_damping(model) == (pytest.approx(3.0), 0.7)
@@ -382,8 +378,6 @@ def test_a_simulated_run_is_the_linear_model_driven_by_its_seeded_draws(other_ca
 
 
 # -- closed loop ------------------------------------------------------------------------------------------
-
-
 class _Scripted:
     """A controller that plays given forces and records what it was asked."""
 
