@@ -111,7 +111,7 @@ class CartEnv(gym.Env):
             self.data.qpos[0] = float(options["x0"])
         mujoco.mj_forward(self.model, self.data)
         obs = self._obs()
-        return obs, self._info(obs)
+        return obs, self._info()
 
     def step(self, action):
         u = self._check_action(action)
@@ -122,10 +122,10 @@ class CartEnv(gym.Env):
         mujoco.mj_step(m, d, nstep=self.frame_skip)
         obs = self._obs()
         if went_unstable(d):  # MuJoCo has reset the diverged state: end the episode instead
-            return obs, 0.0, False, True, {**self._info(obs), "unstable": True}
+            return obs, 0.0, False, True, {**self._info(), "unstable": True}
         err = obs[0] - obs[2]
         reward = -(err * err) - self.control_cost * u * u
-        return obs, float(reward), False, False, self._info(obs)
+        return obs, float(reward), False, False, self._info()
 
     def render(self):
         return None if self._renderer is None else self._renderer.render(self.data)
@@ -156,6 +156,6 @@ class CartEnv(gym.Env):
         v = min(max(float(d.qvel[0]), -V_MAX), V_MAX)
         return np.array((x, v, xt, vt))  # the target lies on the rail by construction
 
-    def _info(self, obs: np.ndarray) -> dict:
+    def _info(self) -> dict:
         truth = np.array((self.data.qpos[0], self.data.qvel[0]))
         return {"truth": truth, "measurement": self.sensor.sample(truth, self.np_random), "time": self.data.time}

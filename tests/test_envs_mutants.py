@@ -379,7 +379,7 @@ def test_cart_observation_clamps_to_its_box():
     assert env._obs()[:2].tolist() == [2.0, 10.0]
     env.data.qpos[0], env.data.qvel[0] = -2.3, -12.0
     assert env._obs()[:2].tolist() == [-2.0, -10.0]
-    assert env._info(env._obs())["truth"].tolist() == [-2.3, -12.0]  # the truth unclamped
+    assert env._info()["truth"].tolist() == [-2.3, -12.0]  # the truth unclamped
     env.data.qpos[0], env.data.qvel[0] = 1.9, -9.5
     assert env._obs()[:2].tolist() == [1.9, -9.5]
 
