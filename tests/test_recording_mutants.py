@@ -70,6 +70,7 @@ def packed(r, g, b, a):
 
 
 GREY = packed(128, 128, 128, 255)  # MuJoCo's default rgba 0.5 0.5 0.5 1, 0.5 * 255 rounded half to even
+SOLID = [3]  # rerun's FillMode.Solid
 
 
 def check(arch, expected: dict):
@@ -116,10 +117,10 @@ def test_moving_geoms_are_in_their_body_frames(world):
         "Capsules3D:quaternions": [[S, 0, 0, S]], "Capsules3D:colors": [packed(0, 51, 102, 255)]})
     check(logged["world/bodies/arm/egg"], {
         "Ellipsoids3D:centers": [[0.5, 0, 0]], "Ellipsoids3D:half_sizes": [[0.1, 0.2, 0.3]],
-        "Ellipsoids3D:quaternions": [[0, 0, 0, 1]], "Ellipsoids3D:colors": [GREY], "Ellipsoids3D:fill_mode": [3]})
+        "Ellipsoids3D:quaternions": [[0, 0, 0, 1]], "Ellipsoids3D:colors": [GREY], "Ellipsoids3D:fill_mode": SOLID})
     check(logged["world/bodies/body2/hand"], {  # a sphere: its one radius three times
         "Ellipsoids3D:centers": [[0, 0, 0.2]], "Ellipsoids3D:half_sizes": [[0.1, 0.1, 0.1]],
-        "Ellipsoids3D:quaternions": [[0, 0, 0, 1]], "Ellipsoids3D:colors": [GREY], "Ellipsoids3D:fill_mode": [3]})
+        "Ellipsoids3D:quaternions": [[0, 0, 0, 1]], "Ellipsoids3D:colors": [GREY], "Ellipsoids3D:fill_mode": SOLID})
 
 
 def test_fixed_geoms_are_in_world_coordinates(world):
@@ -128,13 +129,13 @@ def test_fixed_geoms_are_in_world_coordinates(world):
     # clipped to 0, 153 (not 154: times 255, not 256), 127.5 rounded half to even 128
     check(logged["world/static/geom2"], {
         "Boxes3D:centers": [[1, 2, 3]], "Boxes3D:half_sizes": [[0.1, 0.2, 0.3]], "Boxes3D:quaternions": [[0, 0, S, S]],
-        "Boxes3D:colors": [packed(255, 0, 153, 128)], "Boxes3D:fill_mode": [3]})
+        "Boxes3D:colors": [packed(255, 0, 153, 128)], "Boxes3D:fill_mode": SOLID})
     check(logged["world/static/board"], {  # its body's position, not the geom's own (0, 0, 0)
         "Boxes3D:centers": [[0, 1, 0]], "Boxes3D:half_sizes": [[1, 1, 1]], "Boxes3D:quaternions": [[0, 0, 0, 1]],
-        "Boxes3D:colors": [GREY], "Boxes3D:fill_mode": [3]})
+        "Boxes3D:colors": [GREY], "Boxes3D:fill_mode": SOLID})
     check(logged["world/static/can"], {  # a quarter turn about y
         "Cylinders3D:lengths": [0.4], "Cylinders3D:radii": [0.1], "Cylinders3D:centers": [[0, 0, 2]],
-        "Cylinders3D:quaternions": [[0, S, 0, S]], "Cylinders3D:colors": [GREY], "Cylinders3D:fill_mode": [3]})
+        "Cylinders3D:quaternions": [[0, S, 0, S]], "Cylinders3D:colors": [GREY], "Cylinders3D:fill_mode": SOLID})
 
 
 def test_planes_are_two_triangles_ten_metres_where_mujoco_says_infinite(world):
@@ -146,7 +147,6 @@ def test_planes_are_two_triangles_ten_metres_where_mujoco_says_infinite(world):
     check(logged["world/static/wall"], {  # 2 by 0 (so 10), unturned
         "Mesh3D:vertex_positions": [[-2, -10, 0], [2, -10, 0], [2, 10, 0], [-2, 10, 0]],
         "Mesh3D:triangle_indices": [[0, 1, 2], [0, 2, 3]], "Mesh3D:vertex_colors": [GREY] * 4})
-
 
 
 def test_geom_archetype_takes_plain_lists(world):
@@ -166,7 +166,8 @@ def test_geom_archetype_takes_plain_lists(world):
 def test_array_values_print_every_digit_and_summarise_past_eight():
     d = Difference("/v", "c", None, None, np.array([0.1 + 0.2, 0.5]), np.arange(9.0))
     # 17 significant digits tell 0.1 + 0.2 from 0.3; nine values are cut to six, eight are kept whole
-    assert str(d) == "/v [c] at static: recorded [0.30000000000000004 0.5                ], other [0. 1. 2. ... 6. 7. 8.]"
+    assert str(d) == ("/v [c] at static: recorded [0.30000000000000004 0.5                ], "
+                      "other [0. 1. 2. ... 6. 7. 8.]")
     assert str(Difference("/v", "c", None, None, np.arange(8.0), 1)) == \
         "/v [c] at static: recorded [0. 1. 2. 3. 4. 5. 6. 7.], other 1"
 
@@ -186,7 +187,8 @@ def test_rows_compared_by_value_name_their_entity_timeline_and_step():
     [d] = diff(Rec(temporal={"/e": t}), Rec(temporal={"/e": u}))
     assert (d.entity, d.component, d.timeline, d.index, d.recorded, d.resimulated) == ("/e", "Text:text", "step", 4,
                                                                                        "b", "c")
-    [d] = diff(Rec(static={"/s": {"Text:text": pa.array(["x"])}}), Rec(static={"/s": {"Text:text": pa.array(["x", "y"])}}))
+    [d] = diff(Rec(static={"/s": {"Text:text": pa.array(["x"])}}),
+               Rec(static={"/s": {"Text:text": pa.array(["x", "y"])}}))
     assert (d.entity, d.component, d.timeline, d.index) == ("/s", "Text:text", None, None)
 
 
@@ -215,7 +217,8 @@ def test_diff_entity_names_the_entity_and_is_no_prefix_by_default():
     d = diff_entity(full, cut, "/a", prefix=True)
     assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "rows", "3 rows", "2 rows")
     static_only = Rec(static={"/a": {"Text:text": pa.array(["x"])}})
-    d = diff_entity(static_only, Rec(static=static_only._static, temporal=full._temporal), "/a")
+    text_and_rows = Rec(static={"/a": {"Text:text": pa.array(["x"])}}, temporal={"/a": rows([[1], [2], [3]])})
+    d = diff_entity(static_only, text_and_rows, "/a")
     assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "rows", "0 rows", "3 rows")
     d = diff_entity(static_only, Rec(), "/a")
     assert (d.entity, d.component, d.recorded, d.resimulated) == ("/a", "Text:text", "present", "missing")
@@ -225,6 +228,7 @@ def test_diff_entity_names_the_entity_and_is_no_prefix_by_default():
                                                                               "present", "missing")
     d = diff_entity(Rec(temporal={"/a": rows([[1]], **{"T:t": ["x"]})}), Rec(temporal={"/a": rows([[1]])}), "/a")
     assert (d.entity, d.component, d.timeline, d.recorded, d.resimulated) == ("/a", "T:t", "step", "present", "missing")
+
 
 # ---- the writer ---------------------------------------------------------------------------------
 
@@ -270,7 +274,8 @@ def test_step_table_layout_and_its_refusals():
     assert not t.full and t.times[1].tolist() == [5, 0]
     t.row(6, 1.0)
     assert t.full and t.n == 3
-    for layout, got in ((("image", 3, 0), "'image' x 3"), (("pose", 6, 0), "'pose' x 6"), (("pose", 8, 0), "'pose' x 8")):
+    for layout, got in ((("image", 3, 0), "'image' x 3"), (("pose", 6, 0), "'pose' x 6"),
+                        (("pose", 8, 0), "'pose' x 8")):
         with pytest.raises(ValueError, match=re.escape(f"x: kind must be 'scalars' or a 7-wide 'pose', got {got}")):
             writer.StepTable({"x": layout})
 
@@ -278,7 +283,8 @@ def test_step_table_layout_and_its_refusals():
 def test_a_step_table_sends_each_entity_at_its_own_offset(tmp_path):
     path = tmp_path / "t.rrd"
     with writer.Recorder(path) as rec:
-        t = rec.table({"a": ("scalars", 2, 0), "p": ("pose", 7, 1)}, capacity=8, timelines=("step", "sim_time", "episode"))
+        t = rec.table({"a": ("scalars", 2, 0), "p": ("pose", 7, 1)}, capacity=8,
+                      timelines=("step", "sim_time", "episode"))
         for k in range(3):  # poses as MuJoCo gives them: position, then w, x, y, z
             t.row(k, 0.25 * k, 7)[:] = [k, -k, 10 + k, 20, 30, 0.1 + k, 0.2, 0.3, 0.4]
             rec.tick(t)
@@ -313,7 +319,8 @@ def test_the_metadata_comes_first_as_markdown_and_as_json(tmp_path, monkeypatch)
                                           ("versions", {"numpy": "9"}), ("git_commit", "cafe"), ("seed", 3),
                                           ("out", tmp_path)]
     text = (f'{{\n  "recording_id": "{rec.recording_id}",\n  "command": "mine",\n  "created": 12.5,\n'
-            f'  "versions": {{\n    "numpy": "9"\n  }},\n  "git_commit": "cafe",\n  "seed": 3,\n  "out": "{tmp_path}"\n}}')
+            f'  "versions": {{\n    "numpy": "9"\n  }},\n  "git_commit": "cafe",\n  "seed": 3,\n'
+            f'  "out": "{tmp_path}"\n}}')
     r = read_recording(path)
     assert r.text("/meta/json") == text and r.metadata["out"] == str(tmp_path)  # a path as its text
     assert r.text("/meta") == f"# testbed run\n\n```json\n{text}\n```\n"
@@ -530,12 +537,12 @@ def test_a_file_writer_that_stops_is_named(tmp_path, monkeypatch):
 
 
 def test_how_a_run_ended(tmp_path):
-    with pytest.raises(RuntimeError):
+    with pytest.raises(RuntimeError, match="^first line\nsecond line$"):
         with writer.Recorder(tmp_path / "m.rrd") as rec:
             rec.progress["episode"] = 4
             raise RuntimeError("first line\nsecond line")
     assert read_recording(tmp_path / "m.rrd").status == {"status": "failed", "episode": 4, "error": "first line"}
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="^$"):
         with writer.Recorder(tmp_path / "e.rrd"):
             raise ValueError()  # no message: the exception's name
     assert read_recording(tmp_path / "e.rrd").status == {"status": "failed", "error": "ValueError"}
