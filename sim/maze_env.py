@@ -120,7 +120,7 @@ class MazeEnv(gym.Env):
         self.dt = self.model.opt.timestep * self.frame_skip
         # Move phase then settle phase: the first-order velocity loop (time constant m/kv) integrates
         # to the commanded displacement once it has settled, so v = distance / move time.
-        self._n_move = max(1, round(0.6 * self.frame_skip))
+        self._n_move = round(0.6 * self.frame_skip)  # >= 1: frame_skip >= 1 and round(0.6) = 1
         self._n_settle = self.frame_skip - self._n_move
         self._t_move = self._n_move * self.model.opt.timestep
 

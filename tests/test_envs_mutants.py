@@ -633,3 +633,49 @@ def test_cart_waypoints_before_any_reset_and_a_word_for_an_action():
     env.reset(seed=0)
     with pytest.raises(ValueError, match=re.escape("could not convert string to float: 'push'")):
         env.step("push")
+
+
+def test_maze_step_refuses_with_the_message_on_both_paths():
+    env = _maze(layout="grid3x3")
+    env.reset(seed=0)
+    # an int or numpy integer out of range takes the fast path's check; anything else the full one
+    for a, text in ((5, "5 (int)"), (np.int64(7), "np.int64(7) (int64)"), (-1, "-1 (int)"), (1.5, "1.5 (float)"),
+                    (np.array(9), "9 (int)")):
+        with pytest.raises(ValueError, match="^" + re.escape(f"action must be an integer in [0, 4] (Discrete(5)), got {text}") + "$"):
+            env.step(a)
+    assert env.step(np.array(4))[4]["move"] == 4  # a 0-d integer array is an action
+
+
+def test_maze_before_any_reset_stands_on_the_start_facing_east():
+    env = _maze(layout="grid3x3")
+    obs, r, term, trunc, info = env.step(0)
+    assert (r, info["cell"]) == (-5.0, (0, 0)) and abs(obs[4]) < 1e-9
+
+
+def test_maze_reset_faces_east_again():
+    env = _maze(layout="grid3x3")
+    env.reset(seed=0)
+    env.step(3)  # south: heading -pi/2
+    env.reset(seed=0)
+    obs = env.step(0)[0]  # staying right after a reset keeps the reset's yaw 0
+    assert obs[4] == 0.0
+
+
+def test_maze_steps_at_2_m_cells():
+    from sim.layouts import load_layout
+    env = _maze(layout=load_layout(LAB, cell_size=2.0), n_rangefinders=4)
+    obs, info = env.reset(seed=0)
+    assert obs[:2].tolist() == [1.0, 3.0] and obs[5:].tolist() == pytest.approx([5.0, 1.0, 1.0, 3.0])
+    obs, r, term, trunc, info = env.step(2)  # east to (0, 1), centre (1.5 s, 1.5 s) = (3, 3)
+    assert abs(obs[0] - 3.0) < 0.005 and abs(obs[1] - 3.0) < 1e-6 and (r, info["cell"]) == (-1.0, (0, 1))
+    obs, r, term, trunc, info = env.step(3)  # south: (1, 1) is a wall, a bump
+    assert (r, info["cell"]) == (-5.0, (0, 1))
+
+
+def test_maze_steps_raise_no_mujoco_warning():
+    # the settle phase zeroes the commands: MuJoCo would otherwise warn of bad controls and zero them itself
+    env = _maze(layout="grid3x3")
+    env.reset(seed=0)
+    for a in (2, 3, 0, 1, 4, 2):
+        env.step(a)
+    assert [w.number for w in env.data.warning] == [0] * len(env.data.warning)
