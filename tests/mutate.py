@@ -107,10 +107,10 @@ TESTS = {
     "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
     "testbed/sweep/spec.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/grid.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
-    "testbed/sweep/metrics.py": ["tests/test_sweep.py"],
+    "testbed/sweep/metrics.py": ["tests/test_sweep.py", "tests/test_sweep_summary_mutants.py"],
     "testbed/sweep/store.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/aggregate.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
-    "testbed/sweep/summary.py": ["tests/test_sweep.py"],
+    "testbed/sweep/summary.py": ["tests/test_sweep.py", "tests/test_sweep_summary_mutants.py"],
     "testbed/sweep/backends.py": ["tests/test_sweep.py", "tests/test_sweep_backends.py"],
     "testbed/interrupt.py": ["tests/test_interrupt.py", "tests/test_interrupt_unit.py",
                             "tests/test_cli.py::test_interrupted_learn_keeps_recording_and_agent"],
@@ -121,7 +121,8 @@ TESTS = {
 #: run from its main process, which has run the suite (rerun's threads, the renderer's pipes); a
 #: test that records and renders there hangs until mutmut times it out, a spurious "timeout"
 ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py": "forkserver",
-             **{f"testbed/sweep/{m}.py": "forkserver" for m in ("spec", "grid", "aggregate", "store")}}
+             **{f"testbed/sweep/{m}.py": "forkserver" for m in (
+                                                      "spec", "grid", "aggregate", "store", "metrics", "summary")}}
 # the envs' survivors reach the render and AsyncVectorEnv tests, which hang in a forked worker
 ISOLATION.update({m: "forkserver" for m in ("sim/worlds.py", "sim/cart_env.py", "sim/maze_env.py")})
 
