@@ -82,7 +82,7 @@ def localize(layout: str | Layout, *, slip: float, flip: float, steps: int, seed
     symbols = np.array(readings) ^ (flips @ (1 << np.arange(4)))
     B = sensor_matrix(lay, flip)
     per_action = {a: transition_matrix(lay, a, slip) for a in set(actions)}  # four matrices, not one a step
-    A = np.stack([per_action[a] for a in actions]) if actions else np.eye(lay.n_free)[None]
+    A = np.stack([per_action[a] for a in actions])  # steps >= 1: at least one move
     pi = np.full(lay.n_free, 1.0 / lay.n_free)
     alpha, loglik = forward(pi, A, B, symbols)
     gamma, _ = forward_backward(pi, A, B, symbols)
