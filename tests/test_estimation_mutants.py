@@ -2,6 +2,7 @@
 results' numbers worked out from their definitions, boundaries and exact messages
 (tests/MUTANTS.md: the mutants these kill)."""
 
+import math
 import re
 import threading
 
@@ -157,3 +158,545 @@ def test_table_caps_the_skip_at_half_the_walk():
     assert r.table(skip=1).splitlines()[2] == "| forward (filtering) | 67% | 60% |"  # 3 of 5
     long = toy([0] * 24, [0] * 24, [0] * 24, [0] * 24)  # 24 // 2 = 12 > 10: the default skip itself
     assert long.table().splitlines()[0] == "| method | accuracy, all 24 steps | after the first 10 |"
+
+
+# -- estimation/cart/compare.py --------------------------------------------------------------
+def cart_case(name="gaussian", steps=12, seeds=(2,)):
+    """A short scenario and its runs (function-scoped: each test calls the code under test itself)."""
+    import dataclasses
+
+    from estimation.cart import CartProblem, get_scenario
+    problem = CartProblem(dataclasses.replace(get_scenario(name), steps=steps))
+    return problem, problem.simulate(list(seeds))
+
+
+def by_hand(f, run):
+    """The Filter protocol stepped by hand: estimates, covariances, NIS and log-likelihoods."""
+    from estimation.filters import innovation_stats
+    T = len(run.truth)
+    xs, Ps, nis, ll = np.zeros((T, 2)), np.zeros((T, 2, 2)), np.full(T, np.nan), np.zeros(T)
+    for k in range(T):
+        f.predict(run.controls[k])
+        z = run.measurements[k]
+        f.update(None if np.isnan(z).any() else z)
+        xs[k], Ps[k], ll[k] = f.x, f.P, f.log_likelihood
+        if f.y is not None:
+            nis[k] = innovation_stats(f.y, f.S)[1]
+    return xs, Ps, nis, ll
+
+
+def test_run_filter_is_the_filter_stepped_by_hand_with_its_rmse_and_nees():
+    from estimation.cart.compare import make_filter, run_filter
+    problem, (run,) = cart_case()
+    run.measurements[3] = np.nan  # a missing reading: update(None), no NIS that step
+    tr = run_filter("kf", problem, run)
+    xs, Ps, nis, ll = by_hand(make_filter("kf", problem, run), run)
+    np.testing.assert_array_equal(tr.x, xs)
+    np.testing.assert_array_equal(tr.P, Ps)
+    np.testing.assert_array_equal(tr.nis, nis)
+    np.testing.assert_array_equal(tr.loglik, ll)
+    assert np.isnan(tr.nis[3]) and np.isfinite(np.delete(tr.nis, 3)).all()
+    e = xs - run.truth
+    nees = [ek @ np.linalg.inv(Pk) @ ek for ek, Pk in zip(e, Ps, strict=True)]
+    np.testing.assert_allclose(tr.nees, nees, rtol=1e-12)
+    # RMSE = √(mean e²) per component
+    assert tr.pos_rmse == pytest.approx(np.sqrt(np.mean(e[:, 0] ** 2)), rel=1e-12)
+    assert tr.vel_rmse == pytest.approx(np.sqrt(np.mean(e[:, 1] ** 2)), rel=1e-12)
+    assert (tr.scenario, tr.filter, tr.particles, tr.seed) == ("gaussian", "KF", None, 2)
+    assert tr.seconds > 0 and tr.clouds == [] and tr.smoothed is None and np.isnan(tr.smoothed_rmse)
+
+
+def test_run_filter_particle_seeded_from_the_run_with_clouds_and_steps():
+    from estimation.cart.compare import make_filter, run_filter
+    problem, (run,) = cart_case()
+    seen = []
+    tr = run_filter("apf", problem, run, 30, keep_clouds=5, on_step=lambda k, f: seen.append((k, f.name)))
+    xs = by_hand(make_filter("apf", problem, run, 30), run)[0]  # seeded from run.filter_seed both times
+    np.testing.assert_array_equal(tr.x, xs)
+    assert (tr.filter, tr.particles) == ("APF", 30) and seen == [(k, "APF") for k in range(12)]
+    assert [c[0] for c in tr.clouds] == [0, 5, 10]  # every 5th step from 0
+    assert all(p.shape == (30, 2) and w.shape == (30,) for _, p, w in tr.clouds)
+    # a kept cloud is a copy: later steps do not move it
+    assert not np.array_equal(tr.clouds[0][1], tr.clouds[1][1])
+    other = run_filter("pf", problem, run, 30, seed=np.random.default_rng(5))
+    assert other.filter == "PF" and not np.array_equal(other.x, tr.x)
+    assert run_filter("kf", problem, run, keep_clouds=5).clouds == []  # no cloud for a KF
+    assert run_filter("pf", problem, run, 30, keep_clouds=5, on_step=None).clouds[1][0] == 5
+
+
+def test_run_filter_smoothing_rts_ffbs_and_none():
+    from estimation.cart.compare import SMOOTHING_JITTER, run_filter
+    from estimation.smoothing import History, ffbs_mcmc, gaussian_transition, rts
+    problem, (run,) = cart_case()
+    kf = run_filter("kf", problem, run, smoothing=True)
+    lin = problem.assumed
+    want = rts(kf.x, kf.P, lin.F, problem.Q, lin.G, run.controls)[0]
+    np.testing.assert_array_equal(kf.smoothed, want)
+    assert kf.smoothed_rmse == pytest.approx(np.sqrt(np.mean((want[:, 0] - run.truth[:, 0]) ** 2)), rel=1e-12)
+    pf = run_filter("pf", problem, run, 25, smoothing=True)
+    hist = History()
+    run_filter("pf", problem, run, 25, on_step=hist)
+    log_f = gaussian_transition(lin.F, lin.G, problem.Q + SMOOTHING_JITTER, run.controls)
+    rng = np.random.default_rng(np.random.SeedSequence(run.seed, spawn_key=(7,)))
+    np.testing.assert_allclose(pf.smoothed, ffbs_mcmc(hist, log_f, 25, rng).mean(axis=1), rtol=1e-12)
+    assert SMOOTHING_JITTER.tolist() == [[1e-6, 0.0], [0.0, 1e-6]]  # 1 mm, 1 mm/s
+    ukf = run_filter("ukf", problem, run, smoothing=True)
+    assert ukf.smoothed is None and np.isnan(ukf.smoothed_rmse)
+
+
+def test_run_filter_and_make_filter_refusals():
+    from estimation.cart.compare import CloudKeeper, filter_for, make_filter, run_filter
+    problem, (run,) = cart_case()
+    with pytest.raises(ValueError, match=re.escape(
+            "filter must be one of ['kf', 'ekf', 'ukf', 'pf', 'apf'], got 'lqg'")):
+        make_filter("lqg", problem, run)
+    assert filter_for("ekf", problem, run.x0_mean, run.P0).name == "EKF"
+    import dataclasses
+    empty = dataclasses.replace(run, truth=run.truth[:0])
+    with pytest.raises(ValueError, match=re.escape("run must have at least one step, got seed 2 with none")):
+        run_filter("kf", problem, empty)
+    with pytest.raises(ValueError, match=re.escape("every must be >= 1 (steps between kept clouds), got 0")):
+        CloudKeeper(0)
+    assert CloudKeeper(1).every == 1
+
+
+def test_chi2_band_and_mean_ci_by_hand():
+    from estimation.cart.compare import _mean_ci, chi2_band
+    # χ²(1) quantiles 0.000982, 5.0239; χ²(6) 1.2373, 14.4494, over 3 runs
+    assert chi2_band(1, 1) == pytest.approx((0.00098207, 5.0238862), rel=1e-6)
+    assert chi2_band(2, 3) == pytest.approx((1.2373442 / 3, 14.449375 / 3), rel=1e-6)
+    for bad in ((0, 1), (1, 0)):
+        with pytest.raises(ValueError, match=re.escape(f"dof_per_run and runs must be >= 1, got {bad[0]} and {bad[1]}")):
+            chi2_band(*bad)
+    # 1, 2, 3, 4: mean 2.5, sd (ddof=1) √(5/3) = 1.29099, CI 1.96 · 1.29099 / √4 = 1.26517
+    m, ci = _mean_ci([1, 2, 3, 4])
+    assert m == 2.5 and ci == pytest.approx(1.96 * math.sqrt(5 / 3) / 2, rel=1e-12)
+    assert _mean_ci([5]) == (5.0, 0.0)
+
+
+def trace(scenario="s", filt="KF", particles=None, seed=0, nees=(1.0, 2.0), nis=(0.5, 1.0), loglik=(-1.0, -2.0),
+          seconds=1e-3, pos=0.1, vel=0.2, smoothed=None, smoothed_rmse=math.nan):
+    from estimation.cart.compare import FilterTrace
+    T = len(nees)
+    return FilterTrace(scenario, filt, particles, seed, np.zeros((T, 2)), np.zeros((T, 2, 2)), np.array(nees, float),
+                       np.array(nis, float), np.array(loglik, float), seconds, pos, vel, smoothed=smoothed,
+                       smoothed_rmse=smoothed_rmse)
+
+
+def test_summarise_by_hand_at_the_band_edges():
+    from estimation.cart.compare import chi2_band, summarise
+    lo2, hi2 = chi2_band(2, 2)  # χ²(4)/2: 0.2422, 5.5721
+    lo1, hi1 = chi2_band(1, 2)  # χ²(2)/2: 0.02532, 3.6889
+    # per-step averages over the 2 runs: NEES exactly lo, exactly hi, just above hi, 1 → 3 of 4 in band
+    a = trace(seed=0, nees=(lo2, hi2, hi2 + 0.2, 0.5), nis=(lo1, hi1, np.nan, 0.01), loglik=(-1, -2, -3, -4),
+              seconds=0.002, pos=0.1, vel=0.3)
+    b = trace(seed=1, nees=(lo2, hi2, hi2, 1.5), nis=(lo1, hi1, 2.0, 0.01), loglik=(0, 0, 0, -2),
+              seconds=0.006, pos=0.3, vel=0.5)
+    row = summarise([a, b])
+    assert row["nees"] == pytest.approx((lo2 + hi2 + (hi2 + 0.1) + 1.0) / 4)
+    assert row["nees_in_band"] == 0.75 and (row["nees_lo"], row["nees_hi"]) == (lo2, hi2)
+    # NIS: the NaN step averages its one reading (2.0); 0.01 is below lo1 → 3 of 4
+    assert row["nis"] == pytest.approx((lo1 + hi1 + 2.0 + 0.01) / 4)
+    assert row["nis_in_band"] == 0.75 and (row["nis_lo"], row["nis_hi"]) == (lo1, hi1)
+    # RMSEs 0.1, 0.3: mean 0.2, sd 0.14142, CI 1.96 · 0.14142 / √2 = 0.196; log-liks −10, −2
+    assert row["pos_rmse"] == pytest.approx(0.2) and row["pos_rmse_ci"] == pytest.approx(0.196)
+    assert row["vel_rmse"] == pytest.approx(0.4) and row["vel_rmse_ci"] == pytest.approx(0.196)
+    assert row["loglik"] == -6.0 and row["loglik_ci"] == pytest.approx(1.96 * math.sqrt(32) / math.sqrt(2))
+    assert row["us_per_step"] == pytest.approx(1e6 * 0.008 / 8)  # 8 ms over 8 steps: 1000 µs
+    assert (row["scenario"], row["filter"], row["particles"], row["seeds"]) == ("s", "KF", None, 2)
+    assert "smoothed_rmse" not in row
+    with pytest.raises(ValueError, match=re.escape("traces must hold at least one trace, got none")):
+        summarise([])
+    sm = summarise([trace(smoothed=np.zeros((2, 2)), smoothed_rmse=0.1), trace(smoothed=None, smoothed_rmse=0.3)])
+    assert sm["smoothed_rmse"] == pytest.approx(0.2) and sm["smoothed_rmse_ci"] == pytest.approx(0.196)
+
+
+def test_compare_result_summary_groups_in_the_runs_order():
+    from estimation.cart.compare import CompareResult
+    traces = [trace("b", "PF", 10, 0, pos=0.1), trace("a", "KF", None, 0, pos=0.5), trace("b", "PF", 10, 1, pos=0.3),
+              trace("b", "PF", 20, 0, pos=0.7)]
+    rows = CompareResult([], traces, {"b": [], "a": []}).summary()
+    assert [(r["scenario"], r["filter"], r["particles"], r["seeds"]) for r in rows] == [
+        ("b", "PF", 10, 2), ("b", "PF", 20, 1), ("a", "KF", None, 1)]
+    assert rows[0]["pos_rmse"] == pytest.approx(0.2)
+    # a scenario the runs do not name ranks 0, with the first named: the groups then stay in insertion order
+    rows = CompareResult([], traces, {"a": []}).summary()
+    assert [r["scenario"] for r in rows] == ["b", "a", "b"]
+
+
+def test_write_rows_csv_json_and_the_refusal(tmp_path):
+    import csv
+    import json
+
+    from estimation.cart.compare import CompareResult, write_rows
+    rows = [{"a": 1, "b": 2.5}, {"a": 3, "c": "x"}]
+    p = write_rows(rows, tmp_path / "new" / "t.csv")  # the folder is made
+    assert p == tmp_path / "new" / "t.csv"
+    assert p.read_text().splitlines() == ["a,b,c", "1,2.5,", "3,,x"]
+    assert list(csv.DictReader(open(p)))[1] == {"a": "3", "b": "", "c": "x"}
+    j = CompareResult(rows, [], {}).write(tmp_path / "t.json")
+    assert j.read_text() == json.dumps(rows, indent=2)
+    with pytest.raises(ValueError, match=re.escape(f"{tmp_path / 't.txt'}: the table is written as .csv or .json")):
+        write_rows(rows, tmp_path / "t.txt")
+
+
+def test_markdown_table_by_hand():
+    from estimation.cart.compare import markdown_table
+    row = {"scenario": "gaussian", "filter": "PF", "particles": 200, "pos_rmse": 0.012345, "pos_rmse_ci": 0.00123,
+           "vel_rmse": 0.5, "vel_rmse_ci": 0.25, "nees": 2.345, "nees_lo": 1.48, "nees_hi": 2.59,
+           "nees_in_band": 0.875, "nis": 1.0, "nis_lo": 0.5, "nis_hi": 1.5, "nis_in_band": 0.5,
+           "us_per_step": 12.6, "loglik": -3.14}
+    head = ("| scenario | filter | N | pos RMSE (95% CI) | vel RMSE (95% CI) | NEES [band] in-band | "
+            "NIS [band] in-band | µs/step | log-lik |")
+    line = ("| gaussian | PF | 200 | 0.0123 ± 0.0012 | 0.5000 ± 0.2500 | 2.35 [1.48, 2.59] 88% | "
+            "1.00 [0.50, 1.50] 50% | 13 | -3.1 |")
+    assert markdown_table([row]) == "\n".join([head, "|---|---|---:|---:|---:|---:|---:|---:|---:|", line])
+    kf = {**row, "filter": "KF", "particles": None, "smoothed_rmse": 0.00456, "smoothed_rmse_ci": 0.0001}
+    assert markdown_table([kf, row]).splitlines() == [
+        head + " smoothed pos RMSE |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        line.replace("| PF | 200 |", "| KF |  |") + " 0.0046 ± 0.0001 |", line + " — |"]
+
+
+def test_compare_runs_every_applicable_job_and_reports_each_seed():
+    from estimation.cart.compare import compare
+    done = []
+    res = compare(["range", "gaussian"], ["kf", "pf", "apf"], particles=[8, 16], seeds=[4, 6], steps=5,
+                  keep_clouds=2, smoothing=True,
+                  on_run=lambda run, traces, result: done.append(
+                      (run.scenario.name, run.seed, [(t.filter, t.particles) for t in traces], len(result.traces))))
+    pfs = [("PF", 8), ("PF", 16), ("APF", 8), ("APF", 16)]
+    # the KF needs a linear sensor: not on range
+    assert done == [("range", 4, pfs, 4), ("range", 6, pfs, 8),
+                    ("gaussian", 4, [("KF", None)] + pfs, 13), ("gaussian", 6, [("KF", None)] + pfs, 18)]
+    assert list(res.runs) == ["range", "gaussian"] and [r.seed for r in res.runs["gaussian"]] == [4, 6]
+    assert all(len(r.truth) == 5 for r in res.runs["range"])
+    assert [(r["scenario"], r["filter"], r["particles"], r["seeds"]) for r in res.rows] == [
+        ("range", f, n, 2) for f, n in pfs] + [("gaussian", "KF", None, 2)] + [("gaussian", f, n, 2) for f, n in pfs]
+    assert all("smoothed_rmse" in r for r in res.rows)
+    assert [c[0] for c in res.traces[0].clouds] == [0, 2, 4]
+
+
+def test_compare_refusals_and_the_default_steps():
+    from estimation.cart.compare import compare
+    with pytest.raises(ValueError, match=re.escape(
+            "filter must be one of ['kf', 'ekf', 'ukf', 'pf', 'apf'], got 'lqg'")):
+        compare(["gaussian"], ["kf", "lqg"])
+    with pytest.raises(ValueError, match=re.escape("particle counts must be >= 1, got 0")):
+        compare(["gaussian"], ["kf"], particles=[5, 0])
+    with pytest.raises(ValueError, match=re.escape("particles must name at least one count to run pf, apf, got none")):
+        compare(["gaussian"], ["kf", "pf", "apf"], particles=[])
+    res = compare(["gaussian"], ["kf"], particles=[], seeds=[1])  # no particle filter: no count needed
+    from estimation.cart import get_scenario
+    assert len(res.runs["gaussian"][0].truth) == get_scenario("gaussian").steps
+    assert compare(["gaussian"], ["kf"], particles=[1], seeds=[1], steps=3).rows[0]["seeds"] == 1
+
+
+def test_smooth_directly_none_without_history_and_a_given_seed():
+    from estimation.cart.compare import SMOOTHING_JITTER, run_filter, smooth
+    from estimation.smoothing import History, ffbs_mcmc, gaussian_transition
+    problem, (run,) = cart_case()
+    hist = History()
+    tr = run_filter("pf", problem, run, 25, on_step=hist)
+    assert smooth("pf", tr, problem, run) is None  # a particle filter without its history: no smoother
+    assert smooth("ukf", tr, problem, run, hist) is None
+    lin = problem.assumed
+    log_f = gaussian_transition(lin.F, lin.G, problem.Q + SMOOTHING_JITTER, run.controls)
+    want = ffbs_mcmc(hist, log_f, 25, np.random.default_rng(11)).mean(axis=1)
+    np.testing.assert_array_equal(smooth("pf", tr, problem, run, hist, seed=np.random.default_rng(11)), want)
+
+
+def test_run_filter_keeps_no_cloud_by_default_and_takes_a_one_step_run():
+    import dataclasses
+
+    from estimation.cart.compare import run_filter
+    problem, (run,) = cart_case()
+    assert run_filter("pf", problem, run, 20).clouds == []
+    one = dataclasses.replace(run, truth=run.truth[:1])
+    tr = run_filter("kf", problem, one)
+    assert tr.x.shape == (1, 2) and tr.pos_rmse == pytest.approx(abs(tr.x[0, 0] - run.truth[0, 0]), rel=1e-12)
+
+
+def test_mean_ci_of_float32_is_that_of_its_float64_copy():
+    from estimation.cart.compare import _mean_ci
+    v = np.array([0.1, 0.2, 0.4, 0.7], dtype=np.float32)  # in float32 the mean would be 0.35000002
+    w = v.astype(np.float64)
+    assert _mean_ci(v) == (float(w.mean()), 1.96 * float(w.std(ddof=1)) / 2)
+
+
+def test_compare_progress_bar(capsys, monkeypatch):
+    from estimation.cart.compare import compare
+    compare(["gaussian"], ["kf", "ukf"], seeds=[1, 2], steps=3)
+    assert capsys.readouterr().err == ""
+    # tqdm's clock a second a reading: every update is drawn; no monitor thread, a lock of its own
+    clock = iter(range(10_000))
+    monkeypatch.setattr("tqdm.std.time", lambda: float(next(clock)))
+    monkeypatch.setattr("tqdm.std.tqdm.monitor_interval", 0)
+    monkeypatch.setattr("tqdm.std.tqdm._lock", threading.RLock(), raising=False)
+    compare(["gaussian"], ["kf", "ukf"], seeds=[1, 2], steps=3, progress=True)
+    err = capsys.readouterr().err
+    assert "run/s]" in err and not err.endswith("\n")  # counted in runs; cleared at the end
+    assert [int(n) for n in re.findall(r"(\d+)/4 ", err)] == [0, 1, 2, 3, 4]  # 2 filters × 2 seeds
+
+
+# -- estimation/record.py --------------------------------------------------------------------
+def recorded(tmp_path, write):
+    """Whatever ``write(recorder)`` logs, read back."""
+    from sim.recording import Recorder, read_recording
+    with Recorder(tmp_path / "r.rrd") as rec:
+        write(rec)
+    return read_recording(tmp_path / "r.rrd")
+
+
+def test_labels_and_weight_colours_by_hand():
+    from estimation.record import _weight_colors, filter_label
+    assert filter_label("PF", 200) == "PF-200" and filter_label("KF", None) == "KF" and filter_label("PF", 0) == "PF"
+    # r = w / max: 0, ½, 1 → (255 r, 80 + 100 (1 − r), 255 (1 − r)), truncated to bytes
+    got = _weight_colors(np.array([0.0, 1.0, 2.0]))
+    assert got.dtype == np.uint8 and got.tolist() == [[0, 180, 255], [127, 130, 127], [255, 80, 0]]
+    assert _weight_colors(np.zeros(2)).tolist() == [[0, 180, 255]] * 2  # all zero: no division
+
+
+def test_a_cart_run_round_trips_and_the_refusals_name_the_file(tmp_path):
+    from estimation.record import log_cart_run, read_cart_run, recorded_runs
+    problem, runs = cart_case(steps=8, seeds=(2, 5))
+    rec = recorded(tmp_path, lambda r: [log_cart_run(r, f"estimation/gaussian/seed{run.seed}", run) for run in runs])
+    assert recorded_runs(rec) == {"gaussian": [2, 5]}
+    steps, truth = rec.series("estimation/gaussian/seed5/truth")
+    assert steps.tolist() == list(range(8)) and np.array_equal(truth, runs[1].truth)
+    got_problem, got = read_cart_run(rec)  # the first seed by default
+    assert got.seed == 2 and got_problem.scenario.steps == 8 and got.scenario.name == "gaussian"
+    np.testing.assert_array_equal(got.truth, runs[0].truth)
+    np.testing.assert_array_equal(got.controls, runs[0].controls)
+    np.testing.assert_array_equal(got.measurements, runs[0].measurements)
+    # times (k + 1) · frame_skip · timestep: the end of each step, as simulated
+    np.testing.assert_allclose(got.times, 0.05 * np.arange(1, 9), rtol=1e-12)  # (k + 1) · 5 frames · 0.01 s
+    np.testing.assert_allclose(got.times, runs[0].times, rtol=1e-12)  # as simulated
+    assert got.x0_mean.tolist() == [0.0, 0.0]
+    np.testing.assert_array_equal(got.P0, np.diag(np.square(problem.scenario.x0_std)))
+    assert got.filter_seed.entropy == 2
+    assert read_cart_run(rec, seed=5)[1].seed == 5
+    with pytest.raises(ValueError, match=re.escape(
+            f"{rec.path}: no range-scenario run recorded (record one with testbed estimate)")):
+        read_cart_run(rec, "range")
+    with pytest.raises(ValueError, match=re.escape(f"{rec.path}: seed 3 not recorded; the recording has seeds [2, 5]")):
+        read_cart_run(rec, seed=3)
+
+
+def test_a_cart_run_without_its_readings_is_refused(tmp_path):
+    from estimation.record import read_cart_run
+    _, (run,) = cart_case(steps=4)
+    rec = recorded(tmp_path, lambda r: r.columns("estimation/gaussian/seed2/truth", run.truth, step=np.arange(4)))
+    with pytest.raises(ValueError, match=re.escape(f"{rec.path}: the run lacks ")) as info:
+        read_cart_run(rec)
+    assert "measurement" in str(info.value)
+
+
+def test_recorded_runs_reads_only_truths_of_seeds_and_the_identification(tmp_path):
+    from estimation.record import recorded_runs
+
+    def write(r):
+        for entity in ("estimation/a/seed3/truth", "estimation/a/seed1/truth", "estimation/b/seed2/measurement",
+                       "estimation/b/run2/truth", "estimation/c/seed4/truth/x", "estimation/identify/truth",
+                       "estimation/identify/control", "other/d/seed5/truth", "estimation/summary/x/KF"):
+            r.log(entity, __import__("rerun").Scalars([1.0]), step=0)
+    assert recorded_runs(recorded(tmp_path, write)) == {"a": [1, 3], "identify": []}
+
+
+def test_comparison_rows_and_estimates_round_trip(tmp_path):
+    from estimation.cart.compare import compare
+    from estimation.record import log_comparison, read_estimates, read_summary
+    res = compare(["gaussian"], ["kf", "pf"], particles=[20], seeds=[1, 2, 3], steps=6, keep_clouds=3, smoothing=True)
+    rec = recorded(tmp_path, lambda r: log_comparison(r, res, record_seeds=2))
+    assert sorted(e for e in rec.entities if e.endswith("/truth")) == [
+        "/estimation/gaussian/seed1/truth", "/estimation/gaussian/seed2/truth"]
+    rows = read_summary(rec)
+    assert [(r["scenario"], r["filter"]) for r in rows] == [("gaussian", "KF"), ("gaussian", "PF-20")]
+    for got, want in zip(rows, res.rows, strict=True):
+        assert [got[k] for k in ("pos_rmse", "vel_rmse", "nees", "nis", "loglik")] == pytest.approx(
+            [want[k] for k in ("pos_rmse", "vel_rmse", "nees", "nis", "loglik")], rel=1e-12)
+    est = read_estimates(rec, "gaussian", 2)
+    tr = next(t for t in res.traces if t.filter == "PF" and t.seed == 2)
+    assert set(est) == {"KF", "PF-20"} and set(est["PF-20"]) == {"position", "velocity", "nees", "nis", "smoothed"}
+    sd = np.sqrt(tr.P[:, 1, 1])
+    np.testing.assert_allclose(est["PF-20"]["velocity"], np.column_stack([tr.x[:, 1] - 2 * sd, tr.x[:, 1],
+                                                                          tr.x[:, 1] + 2 * sd]), rtol=1e-12)
+    np.testing.assert_array_equal(est["PF-20"]["smoothed"], tr.smoothed)
+    # the clouds of the first seed only, at steps 0 and 3, and the true cart of the first run
+    assert "/particles/gaussian/seed1/PF-20" in rec.entities and "/particles/gaussian/seed2/PF-20" not in rec.entities
+    assert rec.table("particles/gaussian/seed1/PF-20").column("step").to_pylist() == [0, 3]
+    assert "/world/bodies/cart" in rec.entities
+
+
+class Posterior:
+    """sysid's posterior as log_posterior reads it: chains and a summary."""
+
+    damping, sigma = np.array([0.5, 0.7, 0.6]), np.array([0.05, 0.04, 0.06])
+
+    def summary(self):
+        return {"damping": {"mean": 0.6, "lo": 0.51, "hi": 0.69, "true": 0.62, "ess": 3.0},
+                "sigma": {"mean": 0.05, "lo": 0.041, "hi": 0.059, "true": 0.05, "ess": 3.0}}
+
+
+def test_identification_round_trips(tmp_path):
+    from estimation.record import log_chain, log_identification, read_identification
+    _, (run,) = cart_case(steps=4)
+    comparison = {"tuned": {"damping": 0.6, "sigma": 0.05, "pos_rmse": 0.01},
+                  "mistuned": {"damping": 0.3, "sigma": 0.05, "pos_rmse": 0.03}}
+
+    def write(r):
+        log_identification(r, run, Posterior(), comparison)
+        log_chain(r, 3, np.array([0.65, 0.55]), np.array([0.045, 0.055]))  # a later block: samples 3 and 4
+    rec = recorded(tmp_path, write)
+    got = read_identification(rec)
+    assert got["damping"].tolist() == [0.5, 0.7, 0.6, 0.65, 0.55]
+    assert got["sigma"].tolist() == [0.05, 0.04, 0.06, 0.045, 0.055]
+    assert rec.series("mcmc/sigma")[0].tolist() == [0, 1, 2, 3, 4]
+    assert {k: v.tolist() for k, v in got["summary"].items()} == {
+        "damping": [0.6, 0.51, 0.69, 0.62], "sigma": [0.05, 0.041, 0.059, 0.05]}
+    assert rec.series("estimation/identify/kf/mistuned")[1][-1].tolist() == [0.3, 0.05, 0.03]
+    assert rec.series("estimation/identify/kf/tuned")[1][-1].tolist() == [0.6, 0.05, 0.01]
+    np.testing.assert_array_equal(rec.series("estimation/identify/truth")[1], run.truth)
+    chain_only = recorded(tmp_path / "c", lambda r: log_chain(r, 0, np.array([1.0]), np.array([2.0])))
+    assert read_identification(chain_only)["summary"] == {}
+    assert read_identification(recorded(tmp_path / "n", lambda r: None)) is None
+
+
+def loop_run(scenario, estimator, seed, T=3, shift=0.0):
+    from types import SimpleNamespace
+    k = np.arange(T, dtype=float) + shift
+    return SimpleNamespace(scenario=scenario, estimator=estimator, seed=seed, truth=np.column_stack([k, -k]),
+                           reference=np.column_stack([k + 1, k]), estimate=np.column_stack([k + 0.5, -k]),
+                           forces=2 * k, costs=k ** 2)
+
+
+def test_control_runs_and_rows_round_trip(tmp_path):
+    from estimation.record import log_control_rows, log_control_run, read_control
+
+    def write(r):
+        log_control_run(r, loop_run("gaussian", "pf:lag-5", 3))
+        log_control_run(r, loop_run("gaussian", "truth", 1, shift=1.0))
+        log_control_rows(r, [{"scenario": "gaussian", "estimator": "pf:lag-5", "cost": 4.5, "rmse": 0.1}],
+                         ("cost", "rmse", "missing"))
+        r.log("control/gaussian/seed1/truth/extra", __import__("rerun").Scalars([0.0]), step=0)  # not a column
+    rec = recorded(tmp_path, write)
+    got = read_control(rec)
+    assert list(got["runs"]) == [("gaussian", 1, "truth"), ("gaussian", 3, "pf-lag-5")]  # sorted; ':' made '-'
+    run = got["runs"][("gaussian", 3, "pf-lag-5")]
+    assert sorted(run) == ["cost", "estimate", "force", "reference", "truth"]
+    assert run["truth"].tolist() == [[0, 0], [1, -1], [2, -2]] and run["cost"][:, 0].tolist() == [0, 1, 4]
+    assert run["force"][:, 0].tolist() == [0, 2, 4] and run["reference"][0].tolist() == [1, 0]
+    assert run["estimate"][2].tolist() == [2.5, -2]
+    assert rec.series("control/gaussian/seed3/pf-lag-5/cost")[0].tolist() == [0, 1, 2]
+    s = got["summary"][("gaussian", "pf-lag-5")]
+    assert s[:2].tolist() == [4.5, 0.1] and np.isnan(s[2])
+    assert read_control(recorded(tmp_path / "n", lambda r: None)) is None
+    only_rows = recorded(tmp_path / "s", lambda r: log_control_rows(
+        r, [{"scenario": "a", "estimator": "kf", "cost": 1.0}], ("cost",)))
+    assert read_control(only_rows) == {"runs": {}, "summary": {("a", "kf"): pytest.approx([1.0])}}
+
+
+def test_the_map_round_trips(tmp_path):
+    from estimation.record import log_map, read_map
+    lay = parse_layout("S.#\n#.G", name="m", cell_size=2.0)
+    rec = recorded(tmp_path, lambda r: log_map(r, lay))
+    occupied, s = read_map(rec)
+    assert s == 2.0 and occupied.tolist() == [[False, False, True], [True, False, False]]
+    # the boxes in the map frame: column c, row r at ((c + ½) s, (r + ½) s), half a cell each way
+    boxes = rec.static("localize/map")
+    assert boxes["Boxes2D:centers"][0].as_py() == [[5.0, 1.0], [1.0, 3.0]]
+    assert boxes["Boxes2D:half_sizes"][0].as_py() == [[1.0, 1.0], [1.0, 1.0]]
+    assert rec.static("localize/map/size")["Scalars:scalars"][0].as_py() == [2.0, 3.0, 2.0]
+    open_map = recorded(tmp_path / "o", lambda r: log_map(r, parse_layout("S.G", name="o")))
+    occupied, s = read_map(open_map)
+    assert s == 1.0 and occupied.tolist() == [[False, False, False]]
+    assert read_map(recorded(tmp_path / "n", lambda r: None)) is None
+
+
+def walk_case():
+    """One walk of 2 steps on a 2 × 3 maze of 2 m cells: the truth, an MCL track with a covariance,
+    an HMM track (no heading), a method with no tracks, and a 3-particle cloud."""
+    from types import SimpleNamespace
+    lay = parse_layout("S.#\n#.G", name="m", cell_size=2.0)
+    poses = np.array([[1.0, 3.0, 0.0], [3.0, 3.0, np.pi / 2], [3.0, 1.0, np.pi]])
+    walk = SimpleNamespace(steps=2, poses=poses, ranges=np.full((3, 4), 0.5), cells=np.array([0, 1, 2]))
+    cov = np.array([[0.25, 0.1], [-0.1, 0.04]])  # its symmetric part: diag(0.25, 0.04)
+    mcl = SimpleNamespace(poses=poses + [0.3, -0.4, 0.0], cov=np.tile(cov, (3, 1, 1)))
+    hmm = SimpleNamespace(poses=np.column_stack([poses[:, :2], np.full(3, np.nan)]), cov=None,
+                          beliefs=np.tile([0.5, 0.25, 0.25, 0.0], (3, 1)))
+    setup = SimpleNamespace(lay=lay, table=SimpleNamespace(expected=lambda x, y, a: np.full(len(x), 1.5)))
+    result = SimpleNamespace(seeds=[7, 9], walks=[walk, walk], tracks={"mcl": [mcl, mcl], "hmm": [hmm, hmm], "none": []})
+    cloud_poses = np.array([[1.0, 3.0, 0.5], [1.5, 2.5, -2.0], [0.5, 3.5, 3.0]])
+    cloud = [(cloud_poses + t, np.array([0.2, 0.5, 0.3])) for t in range(3)]
+    return lay, walk, mcl, result, setup, cloud
+
+
+def test_a_walk_round_trips(tmp_path):
+    from estimation.record import (
+        log_localization,
+        read_cloud,
+        read_localization,
+        read_view_strips,
+    )
+    lay, walk, mcl, result, setup, cloud = walk_case()
+    summary = [{"method": "mcl", "rmse": 0.5, "hits": 2}, {"method": "hmm", "note": "not run"}]
+    seeds = []
+    rec = recorded(tmp_path, lambda r: seeds.append(log_localization(
+        r, result, setup, record_seeds=1, clouds={7: cloud}, summary=summary, keys=("rmse", "hits"))))
+    assert seeds == [[7]] and not any(e.startswith("/localize/9") for e in rec.entities)
+    got = read_localization(rec)
+    assert list(got["seeds"]) == [7] and set(got["seeds"][7]["poses"]) == {"mcl", "hmm"}
+    np.testing.assert_array_equal(got["seeds"][7]["truth"], walk.poses)
+    np.testing.assert_array_equal(got["seeds"][7]["poses"]["mcl"], mcl.poses)
+    assert {k: v.tolist() for k, v in got["summary"].items()} == {"mcl": [0.5, 2.0]}  # a row with a note: none
+    # MCL is off by (0.3, −0.4): 0.5 m at every step
+    np.testing.assert_allclose(rec.series("localize/7/mcl/error")[1][:, 0], [0.5, 0.5, 0.5], rtol=1e-12)
+    assert rec.series("localize/7/hmm/error")[1][:, 0].tolist() == [0.0, 0.0, 0.0]
+    # the measured rays at step 1 from (3, 3), heading north: 0.5 m north, west, south, east
+    rays = read_view_strips(rec, 7, "rays/measured")
+    assert sorted(rays) == [0, 1, 2]
+    ends = np.array([strip[1] for strip in rays[1]])
+    assert all(strip[0].tolist() == [3.0, 3.0] for strip in rays[1])
+    np.testing.assert_allclose(ends, [[3.0, 3.5], [2.5, 3.0], [3.0, 2.5], [3.5, 3.0]], atol=1e-5)
+    # the expected rays from the MCL estimate (1.3, 2.6) at step 0, heading east, 1.5 m each
+    expected = read_view_strips(rec, 7, "rays/expected")[0]
+    np.testing.assert_allclose([s[1] for s in expected], [[2.8, 2.6], [1.3, 4.1], [-0.2, 2.6], [1.3, 1.1]], atol=1e-5)
+    # the 2σ ellipse of diag(0.25, 0.04): semi-axes 1 m (x) and 0.4 m (y) around the estimate, 32 points
+    (ellipse,) = read_view_strips(rec, 7, "mcl/ellipse")[2]
+    d = ellipse - mcl.poses[2, :2]
+    assert ellipse.shape == (32, 2) and d[0] == pytest.approx([0.0, 0.4], abs=1e-6) and d[-1] == pytest.approx([0.0, 0.4], abs=1e-6)
+    np.testing.assert_allclose((d[:, 0] / 1.0) ** 2 + (d[:, 1] / 0.4) ** 2, 1.0, rtol=1e-5)  # float32
+    assert read_view_strips(rec, 7, "hmm/ellipse") == {} and read_view_strips(rec, 9, "rays/measured") == {}
+    # the cloud back in world metres and headings, at each step
+    poses, weights = read_cloud(rec, 7, 2)
+    np.testing.assert_allclose(poses[:, :2], cloud[2][0][:, :2], rtol=1e-12)
+    np.testing.assert_allclose(np.cos(poses[:, 2] - cloud[2][0][:, 2]), 1.0, rtol=1e-12)
+    assert weights.tolist() == [0.2, 0.5, 0.3]
+    with pytest.raises(KeyError, match=re.escape(f"{rec.path}: no MCL cloud recorded for seed 9")):
+        read_cloud(rec, 9, 0)
+
+
+def test_a_walks_views_by_hand(tmp_path):
+    from estimation.record import log_walk
+    lay, walk, mcl, result, setup, cloud = walk_case()
+    rec = recorded(tmp_path, lambda r: log_walk(r, result, 1, setup, cloud))  # the second walk: seed 9
+    H = 4.0  # 2 rows of 2 m: the map frame's y is 4 − y
+    truth = rec.table("localize/9/view/truth")
+    assert truth.column("step").to_pylist() == [0, 1, 2]
+    assert truth.column("Arrows2D:origins").to_pylist()[1] == [[3.0, H - 3.0]]
+    np.testing.assert_allclose(truth.column("Arrows2D:vectors").to_pylist()[1], [[0.0, -0.4]], atol=1e-7)
+    est = rec.table("localize/9/view/mcl")
+    np.testing.assert_allclose(est.column("Arrows2D:origins").to_pylist()[0], [[1.3, H - 2.6]], rtol=1e-6)
+    hmm = rec.table("localize/9/view/hmm")  # no heading: a point, not an arrow
+    assert hmm.column("Points2D:positions").to_pylist()[2] == [[3.0, H - 1.0]]
+    parts = rec.table("localize/9/mcl/particles")
+    # the cloud at step 1: arrows of 0.12 m, shaded by weight / max: 0.4, 1, 0.6 → (255, 255 (1 − shade) twice)
+    np.testing.assert_allclose(parts.column("Arrows2D:origins").to_pylist()[1], [[2.0, H - 4.0], [2.5, H - 3.5],
+                                                                                 [1.5, H - 4.5]], atol=1e-6)
+    np.testing.assert_allclose(parts.column("Arrows2D:vectors").to_pylist()[0][0],
+                               [0.12 * np.cos(0.5), -0.12 * np.sin(0.5)], rtol=1e-6)
+    colours = [[c >> 24 & 255, c >> 16 & 255, c >> 8 & 255] for c in parts.column("Arrows2D:colors").to_pylist()[0]]
+    assert colours == [[255, 153, 153], [255, 0, 0], [255, 102, 102]]
+    assert rec.tensor("localize/9/mcl/weights", at=1).tolist() == pytest.approx([0.2, 0.5, 0.3])
+    belief = rec.table("localize/9/hmm/belief")
+    assert belief is not None and belief.column("step").to_pylist() == [0, 1, 2]
+    assert "/localize/9/view/none" not in rec.entities
