@@ -413,11 +413,15 @@ def _load(path: Path) -> tuple[list, bool]:
     return chunks, not any("footer" in str(w.message) for w in caught)
 
 
-def _not_readable(path: Path, exc: Exception) -> RecordingError:
+def _reason(exc: Exception, read: Path) -> str:
+    """rerun's first line, without its "Failed to read RRD file at <the file it read>: "."""
     message = str(exc)
     first = message.splitlines()[0] if message else type(exc).__name__
-    return RecordingError(f"{path}: not a readable rerun recording: "
-                          f"{first.replace(f'Failed to read RRD file at {path}: ', '')}")
+    return first.replace(f"Failed to read RRD file at {read}: ", "")
+
+
+def _not_readable(path: Path, exc: Exception) -> RecordingError:
+    return RecordingError(f"{path}: not a readable rerun recording: {_reason(exc, path)}")
 
 
 def read_recording(path: str | Path) -> Recording:
@@ -437,6 +441,7 @@ def read_recording(path: str | Path) -> Recording:
     truncated = damage is not None
     if framing.good <= _STREAM_HEADER:
         raise RecordingError(f"{path}: the recording holds no data" + (f" ({damage})" if damage else ""))
+    part = path  # the file rerun reads: a whole copy of the part before the damage when truncated
     try:
         if not truncated:
             chunks, complete = _load(path)
@@ -448,7 +453,7 @@ def read_recording(path: str | Path) -> Recording:
     except (RuntimeError, ValueError, OSError) as exc:
         if truncated:
             raise RecordingError(f"{path}: not a readable rerun recording: {damage}, and the part before is "
-                                 f"damaged too ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+                                 f"damaged too ({_reason(exc, part)})") from None
         raise _not_readable(path, exc) from None
     complete = framing.complete
     chunks = [c for c in chunks if not c[0].startswith("/__")]  # rerun's own properties
