@@ -524,7 +524,8 @@ def test_comparison_rows_and_estimates_round_trip(tmp_path):
     # the clouds of the first seed only, at steps 0 and 3, and the true cart of the first run
     assert "/particles/gaussian/seed1/PF-20" in rec.entities and "/particles/gaussian/seed2/PF-20" not in rec.entities
     assert rec.table("particles/gaussian/seed1/PF-20").column("step").to_pylist() == [0, 3]
-    assert "/world/bodies/cart" in rec.entities
+    first = res.runs["gaussian"][0]  # the true cart: the first run shown
+    np.testing.assert_allclose(rec.poses("world/bodies/cart")[1][:, 0], first.truth[:, 0], rtol=1e-6)
 
 
 class Posterior:
@@ -578,6 +579,7 @@ def test_control_runs_and_rows_round_trip(tmp_path):
         log_control_rows(r, [{"scenario": "gaussian", "estimator": "pf:lag-5", "cost": 4.5, "rmse": 0.1}],
                          ("cost", "rmse", "missing"))
         r.log("control/gaussian/seed1/truth/extra", __import__("rerun").Scalars([0.0]), step=0)  # not a column
+        r.log("aaa/first", __import__("rerun").Scalars([0.0]), step=0)  # another layer's, read past
     rec = recorded(tmp_path, write)
     got = read_control(rec)
     assert list(got["runs"]) == [("gaussian", 1, "truth"), ("gaussian", 3, "pf-lag-5")]  # sorted; ':' made '-'
@@ -605,6 +607,7 @@ def test_the_map_round_trips(tmp_path):
     boxes = rec.static("localize/map")
     assert boxes["Boxes2D:centers"][0].as_py() == [[5.0, 1.0], [1.0, 3.0]]
     assert boxes["Boxes2D:half_sizes"][0].as_py() == [[1.0, 1.0], [1.0, 1.0]]
+    assert boxes["Boxes2D:colors"][0].as_py() == [(90 << 24) + (90 << 16) + (90 << 8) + 255]  # grey walls
     assert rec.static("localize/map/size")["Scalars:scalars"][0].as_py() == [2.0, 3.0, 2.0]
     open_map = recorded(tmp_path / "o", lambda r: log_map(r, parse_layout("S.G", name="o")))
     occupied, s = read_map(open_map)
@@ -623,10 +626,12 @@ def walk_case():
     mcl = SimpleNamespace(poses=poses + [0.3, -0.4, 0.0], cov=np.tile(cov, (3, 1, 1)))
     hmm = SimpleNamespace(poses=np.column_stack([poses[:, :2], np.full(3, np.nan)]), cov=None,
                           beliefs=np.tile([0.5, 0.25, 0.25, 0.0], (3, 1)))
-    setup = SimpleNamespace(lay=lay, table=SimpleNamespace(expected=lambda x, y, a: np.full(len(x), 1.5)))
+    angles = []
+    setup = SimpleNamespace(lay=lay, angles=angles, table=SimpleNamespace(
+        expected=lambda x, y, a: angles.append(np.array(a)) or np.full(len(x), 1.5)))
     result = SimpleNamespace(seeds=[7, 9], walks=[walk, walk], tracks={"mcl": [mcl, mcl], "hmm": [hmm, hmm], "none": []})
     cloud_poses = np.array([[1.0, 3.0, 0.5], [1.5, 2.5, -2.0], [0.5, 3.5, 3.0]])
-    cloud = [(cloud_poses + t, np.array([0.2, 0.5, 0.3])) for t in range(3)]
+    cloud = [(cloud_poses + t, np.roll([0.1, 1.0, 0.4], t)) for t in range(3)]
     return lay, walk, mcl, result, setup, cloud
 
 
@@ -667,10 +672,12 @@ def test_a_walk_round_trips(tmp_path):
     np.testing.assert_allclose((d[:, 0] / 1.0) ** 2 + (d[:, 1] / 0.4) ** 2, 1.0, rtol=1e-5)  # float32
     assert read_view_strips(rec, 7, "hmm/ellipse") == {} and read_view_strips(rec, 9, "rays/measured") == {}
     # the cloud back in world metres and headings, at each step
-    poses, weights = read_cloud(rec, 7, 2)
-    np.testing.assert_allclose(poses[:, :2], cloud[2][0][:, :2], rtol=1e-12)
-    np.testing.assert_allclose(np.cos(poses[:, 2] - cloud[2][0][:, 2]), 1.0, rtol=1e-12)
-    assert weights.tolist() == [0.2, 0.5, 0.3]
+    poses, weights = read_cloud(rec, 7, 1)
+    np.testing.assert_allclose(poses[:, :2], cloud[1][0][:, :2], rtol=1e-12)
+    np.testing.assert_allclose(np.cos(poses[:, 2] - cloud[1][0][:, 2]), 1.0, rtol=1e-12)
+    assert weights.tolist() == pytest.approx([0.4, 0.1, 1.0])  # step 1's, not the last
+    # the expected rays were asked at the estimate's heading plus the 4 beams' quarter turns
+    np.testing.assert_allclose(setup.angles[1], np.pi / 2 + np.array([0, 0.5, 1, 1.5]) * np.pi, rtol=1e-12)
     with pytest.raises(KeyError, match=re.escape(f"{rec.path}: no MCL cloud recorded for seed 9")):
         read_cloud(rec, 9, 0)
 
@@ -689,14 +696,316 @@ def test_a_walks_views_by_hand(tmp_path):
     hmm = rec.table("localize/9/view/hmm")  # no heading: a point, not an arrow
     assert hmm.column("Points2D:positions").to_pylist()[2] == [[3.0, H - 1.0]]
     parts = rec.table("localize/9/mcl/particles")
-    # the cloud at step 1: arrows of 0.12 m, shaded by weight / max: 0.4, 1, 0.6 → (255, 255 (1 − shade) twice)
+    def rgb(table, column="Arrows2D:colors", row=0):
+        return [[c >> 24 & 255, c >> 16 & 255, c >> 8 & 255] for c in table.column(column).to_pylist()[row]]
+    assert rgb(truth) == [[0, 200, 0]] and truth.column("Arrows2D:radii").to_pylist()[0] == pytest.approx([0.03])
+    rays = rec.table("localize/9/view/rays/measured")
+    assert rgb(rays, "LineStrips2D:colors") == [[0, 160, 255]]
+    assert rays.column("LineStrips2D:radii").to_pylist()[0] == pytest.approx([0.01])
+    assert rgb(rec.table("localize/9/view/rays/expected"), "LineStrips2D:colors") == [[255, 140, 0]]
+    assert rgb(est) == [[220, 0, 0]] and est.column("Arrows2D:radii").to_pylist()[0] == pytest.approx([0.03])
+    ellipse = rec.table("localize/9/view/mcl/ellipse")
+    assert rgb(ellipse, "LineStrips2D:colors") == [[220, 0, 0]]
+    assert ellipse.column("LineStrips2D:radii").to_pylist()[0] == pytest.approx([0.01])
+    assert rgb(hmm, "Points2D:colors") == [[200, 0, 200]]
+    assert hmm.column("Points2D:radii").to_pylist()[0] == pytest.approx([0.1])
+    # the cloud at step 1: arrows of 0.12 m, shaded by weight / max: 0.4, 0.1, 1 → (255, 255 (1 − shade) twice)
     np.testing.assert_allclose(parts.column("Arrows2D:origins").to_pylist()[1], [[2.0, H - 4.0], [2.5, H - 3.5],
                                                                                  [1.5, H - 4.5]], atol=1e-6)
     np.testing.assert_allclose(parts.column("Arrows2D:vectors").to_pylist()[0][0],
                                [0.12 * np.cos(0.5), -0.12 * np.sin(0.5)], rtol=1e-6)
-    colours = [[c >> 24 & 255, c >> 16 & 255, c >> 8 & 255] for c in parts.column("Arrows2D:colors").to_pylist()[0]]
-    assert colours == [[255, 153, 153], [255, 0, 0], [255, 102, 102]]
-    assert rec.tensor("localize/9/mcl/weights", at=1).tolist() == pytest.approx([0.2, 0.5, 0.3])
+    # step 0: 0.1, 1, 0.4 → 255 · 0.9 = 229.5, 0, 255 · 0.6 = 153, truncated
+    assert rgb(parts) == [[255, 229, 229], [255, 0, 0], [255, 153, 153]]
+    assert parts.column("Arrows2D:radii").to_pylist()[0] == pytest.approx([0.008])
+    assert rec.tensor("localize/9/mcl/weights", at=1).tolist() == pytest.approx([0.4, 0.1, 1.0])
     belief = rec.table("localize/9/hmm/belief")
     assert belief is not None and belief.column("step").to_pylist() == [0, 1, 2]
     assert "/localize/9/view/none" not in rec.entities
+
+
+def test_a_compared_run_by_hand(tmp_path):
+    from estimation.record import log_compared_run, read_estimates
+    _, (run,) = cart_case(steps=3)
+    tr = trace("gaussian", "PF", 3, 2, nees=(1.0, math.inf, 2.0), nis=(0.5, math.nan, 1.5), loglik=(0, 0, 0))
+    tr.x = np.array([[1.0, 2.0], [3.0, 4.0], [5.0, 6.0]])
+    tr.P = np.array([np.diag([0.25, 1.0]), np.diag([1.0, 4.0]), np.diag([-1e-12, 0.04])])  # a rounded-negative var
+    cloud = np.array([[0.1, 0.2], [0.3, 0.4], [0.5, 0.6]])
+    tr.clouds = [(1, cloud, np.array([0.0, 1.0, 3.0]))]
+    rec = recorded(tmp_path, lambda r: log_compared_run(r, run, [tr], first=True, world=True))
+    est = read_estimates(rec, "gaussian", 2)["PF-3"]
+    # [x − 2σ, x, x + 2σ]: σ = 0.5, 1, 0 (a negative variance counts as none); velocity σ = 1, 2, 0.2
+    assert est["position"].tolist() == [[0.0, 1.0, 2.0], [1.0, 3.0, 5.0], [5.0, 5.0, 5.0]]
+    np.testing.assert_allclose(est["velocity"], [[0.0, 2.0, 4.0], [0.0, 4.0, 8.0], [5.6, 6.0, 6.4]], rtol=1e-12)
+    assert est["nees"][[0, 2], 0].tolist() == [1.0, 2.0] and np.isnan(est["nees"][1, 0])
+    assert est["nis"][[0, 2], 0].tolist() == [0.5, 1.5] and np.isnan(est["nis"][1, 0]) and "smoothed" not in est
+    pts = rec.table("particles/gaussian/seed2/PF-3")
+    assert pts.column("step").to_pylist() == [1]
+    np.testing.assert_allclose(pts.column("Points2D:positions").to_pylist()[0], cloud, rtol=1e-6)
+    assert pts.column("Points2D:radii").to_pylist()[0] == pytest.approx([0.003])
+    # weights 0, 1, 3 → r = 0, ⅓, 1: (0, 180, 255), (85, 146, 170), (255, 80, 0)
+    rgba = pts.column("Points2D:colors").to_pylist()[0]
+    assert [[c >> 24 & 255, c >> 16 & 255, c >> 8 & 255] for c in rgba] == [[0, 180, 255], [85, 146, 170], [255, 80, 0]]
+    assert pts.column("sim_time").to_pylist()[0].total_seconds() == pytest.approx(run.times[1])
+    # the true cart: at (x, 0, z0) along the run, unrotated
+    from estimation.cart import CartProblem
+    model = CartProblem("gaussian").model
+    z0 = float(model.body_pos[model.body("cart").id][2])
+    index, trans, quat = rec.poses("world/bodies/cart")
+    assert index.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(trans, np.column_stack([run.truth[:, 0], [0, 0, 0], [z0] * 3]), rtol=1e-6)  # float32
+    assert np.asarray(quat).tolist() == [[0.0, 0.0, 0.0, 1.0]] * 3
+    later = recorded(tmp_path / "l", lambda r: log_compared_run(r, run, [tr], first=False, world=False))
+    assert "/particles/gaussian/seed2/PF-3" not in later.entities and "/world/bodies/cart" not in later.entities
+
+
+# -- estimation/maze/compare.py --------------------------------------------------------------
+def errs_case(errs, yaw_err=None, kidnap=None, cell_size=1.0):
+    """A walk along x at y = 0 and a track off by ``errs`` in x (and ``yaw_err`` in heading)."""
+    from types import SimpleNamespace
+    T1 = len(errs)
+    truth = np.column_stack([np.arange(T1, dtype=float), np.zeros(T1), np.zeros(T1)])
+    est = truth + np.column_stack([errs, np.zeros(T1), np.zeros(T1) if yaw_err is None else yaw_err])
+    return SimpleNamespace(poses=truth, cell_size=cell_size, kidnap=kidnap), SimpleNamespace(poses=est)
+
+
+def test_score_by_hand_at_the_half_cell_and_tail_boundaries():
+    from estimation.maze.compare import Score, score
+    w, tr = errs_case([2.0, 0.6, 0.5, 0.1, 0.4, 0.2], yaw_err=[0, 0, 0, 0.1, -0.2, 2 * math.pi + 0.3])
+    s = score(w, tr, tail=3)
+    # the last 3 under ½; converged from step 3 (0.5 is not under ½): RMSE √((0.01 + 0.16 + 0.04) / 3)
+    assert s.success and s.converged == 3 and s.recovered is None and s.recovery is None
+    assert s.rmse == pytest.approx(math.sqrt(0.07), rel=1e-12) and s.heading == pytest.approx(0.2, rel=1e-9)
+    assert not score(w, tr, tail=4).success  # reaches the 0.5
+    assert not score(w, tr, tail=10).success  # a tail longer than the walk: every step
+    assert score(w, tr).success is False and score(w, tr, tail=1).success is True  # the default tail is 10
+    w2, tr2 = errs_case([0.2, 0.4, 0.45], cell_size=2.0)  # half of a 2 m cell is 1 m
+    assert score(w2, tr2) == Score(True, 0, pytest.approx(math.sqrt((0.04 + 0.16 + 0.2025) / 3)), 0.0)
+    w3, tr3 = errs_case([0.1, 0.6])
+    s3 = score(w3, tr3, tail=1)
+    assert not s3.success and s3.converged is None and math.isnan(s3.rmse) and math.isnan(s3.heading)
+    w4, tr4 = errs_case([0.1, 0.2], yaw_err=[0.0, math.nan])  # no heading: NaN
+    s4 = score(w4, tr4, tail=1)
+    assert s4.converged == 0 and math.isnan(s4.heading)
+    with pytest.raises(ValueError, match=re.escape("tail must be >= 1, got 0")):
+        score(w, tr, tail=0)
+
+
+def test_score_of_a_kidnap_by_hand():
+    from estimation.maze.compare import score
+    w, tr = errs_case([0.6, 0.1, 0.2, 3.0, 2.0, 0.3, 0.1], kidnap=3)
+    s = score(w, tr, tail=2, within=2)
+    # before the kidnap: converged at 1, RMSE √((0.01 + 0.04) / 2); back under ½ from step 5: 2 moves
+    assert s.success and s.converged == 1 and s.rmse == pytest.approx(math.sqrt(0.025), rel=1e-12)
+    assert s.recovered is True and s.recovery == 2
+    assert score(w, tr, tail=2, within=1).recovered is False and score(w, tr, tail=2, within=1).recovery == 2
+    assert score(w, tr, tail=3, within=2).recovered is False  # recovered must also end a success
+    assert score(w, tr, tail=2).recovered is True  # within 40 by default
+    w2, tr2 = errs_case([0.1, 0.1, 3.0, 2.0], kidnap=2)
+    s2 = score(w2, tr2, tail=1)
+    assert s2.recovered is False and s2.recovery is None and s2.converged == 0
+    w3, tr3 = errs_case([0.6, 0.7, 0.1, 0.1], kidnap=2)  # never settled before the kidnap
+    assert score(w3, tr3, tail=1).converged is None
+
+
+def test_settle_by_hand():
+    from estimation.maze.compare import _settle
+    err = np.array([0.1, 0.9, 0.2, 0.3, 0.8])
+    assert _settle(err, 0.5, 0, 4) == 2 and _settle(err, 0.5, 2, 4) == 2 and _settle(err, 0.5, 0, 5) is None
+    assert _settle(err, 0.9, 0, 4) == 2 and _settle(err, 0.95, 0, 5) == 0  # err >= ok is out
+
+
+def test_wrap_by_hand():
+    from estimation.maze.compare import wrap
+    np.testing.assert_allclose(wrap([0.0, math.pi + 0.5, -math.pi - 0.5, 4 * math.pi + 1.0]),
+                               [0.0, 0.5 - math.pi, math.pi - 0.5, 1.0], atol=1e-12)
+    assert wrap(math.pi) == pytest.approx(-math.pi)  # [−π, π)
+
+
+def scored(method_scores, steps=(4, 6), seconds=(0.01, 0.02), particles=None, confidence=None, kidnap=None):
+    from types import SimpleNamespace
+    walks = [SimpleNamespace(steps=s, kidnap=kidnap, cells=np.array([0, 1, 2])) for s in steps]
+    tracks = [SimpleNamespace(seconds=sec, particles=None if particles is None else np.array(particles[i], float),
+                              confidence=None if confidence is None else np.array(confidence[i]),
+                              cells=np.array([0, 1, 1])) for i, sec in enumerate(seconds)]
+    return walks, tracks, method_scores
+
+
+def test_summarise_by_hand():
+    from estimation.maze.compare import Score, summarise
+    scores = [Score(True, 2, 0.1, 0.2), Score(False, None, math.nan, math.nan), Score(True, 4, 0.3, math.nan)]
+    walks, tracks, _ = scored(scores, steps=(4, 6, 9), seconds=(0.01, 0.02, 0.03), particles=[[10, 30], [20], [60]])
+    row = summarise("mcl", walks, tracks, scores, global_=True)
+    # converged 2 and 4: median 3; RMSE 0.1, 0.3: mean 0.2, CI 1.96 · 0.1414 / √2 = 0.196; heading 0.2 rad alone
+    assert row == {"method": "mcl", "seeds": 3, "success": pytest.approx(2 / 3), "converge_median": 3.0,
+                   "rmse": pytest.approx(0.2), "rmse_ci": pytest.approx(0.196), "heading_deg": pytest.approx(
+                       math.degrees(0.2)), "particles": pytest.approx((20 + 20 + 60) / 3),
+                   "ms_per_step": pytest.approx(1e3 * 0.06 / 22), "note": ""}  # 5 + 7 + 10 steps
+    none = [Score(False, None, math.nan, math.nan)]
+    walks, tracks, _ = scored(none, steps=(3,), seconds=(0.0,))
+    row = summarise("hmm", walks, tracks, none, global_=False)
+    assert all(math.isnan(row[k]) for k in ("converge_median", "rmse", "rmse_ci", "heading_deg", "particles"))
+    assert "recovered" not in row and "ece" not in row
+    with pytest.raises(ValueError, match=re.escape("walks must hold at least one walk, got none")):
+        summarise("mcl", [], [], [], global_=True)
+    assert summarise("ukf", walks, [], [], global_=True) == {
+        "method": "ukf", "note": "cannot localise globally (one Gaussian, one hypothesis)"}
+
+
+def test_summarise_kidnaps_and_calibration():
+    from estimation.maze.compare import Score, reliability, summarise
+    scores = [Score(True, 1, 0.1, 0.1, True, 3), Score(True, 1, 0.1, 0.1, True, 6), Score(True, 1, 0.1, 0.1, False, 9),
+              Score(False, 1, 0.1, 0.1, None, None)]
+    conf = [[0.9, 0.6, 0.3]] * 4
+    walks, tracks, _ = scored(scores, steps=(2, 2, 2, 2), seconds=(0.0,) * 4, confidence=conf, kidnap=1)
+    row = summarise("mcl", walks, tracks, scores, global_=True)
+    assert row["recovered"] == 0.5 and row["recovery_median"] == 4.5  # 3 and 6, not the unrecovered 9
+    assert row["ece"] == reliability(walks, tracks)[1] and row["ece"] > 0
+    lost = [Score(True, 1, 0.1, 0.1, False, None)]
+    walks, tracks, _ = scored(lost, steps=(2,), seconds=(0.0,), kidnap=1)
+    row = summarise("mcl", walks, tracks, lost, global_=True)
+    assert row["recovered"] == 0.0 and math.isnan(row["recovery_median"])
+
+
+def test_reliability_by_hand():
+    from types import SimpleNamespace
+
+    from estimation.maze.compare import reliability
+    walks = [SimpleNamespace(cells=np.array([0, 1, 2])), SimpleNamespace(cells=np.array([3, 4]))]
+    tracks = [SimpleNamespace(confidence=np.array([0.05, 0.15, 0.15]), cells=np.array([0, 0, 2])),
+              SimpleNamespace(confidence=np.array([1.0, 0.95]), cells=np.array([3, 0]))]
+    table, ece = reliability(walks, tracks)
+    # bins: 0.05 → 0 (right), 0.15 twice → 1 (one right), 1.0 and 0.95 → 9 (one right)
+    assert table == [{"lo": 0.0, "hi": 0.1, "steps": 1, "reported": 0.05, "right": 1.0},
+                     {"lo": 0.1, "hi": 0.2, "steps": 2, "reported": 0.15, "right": 0.5},
+                     {"lo": 0.9, "hi": 1.0, "steps": 2, "reported": pytest.approx(0.975), "right": 0.5}]
+    # ECE = (1 · 0.95 + 2 · 0.35 + 2 · 0.475) / 5 = 0.52
+    assert ece == pytest.approx(0.52, rel=1e-12)
+    table, ece = reliability(walks, tracks, bins=2)  # 0.05, 0.15, 0.15 → 0; 1.0, 0.95 → 1
+    assert [(r["lo"], r["hi"], r["steps"]) for r in table] == [(0.0, 0.5, 3), (0.5, 1.0, 2)]
+    assert ece == pytest.approx((3 * abs(2 / 3 - 0.35 / 3) + 2 * 0.475) / 5, rel=1e-12)
+
+
+def test_markdown_table_by_hand_with_a_note_a_kidnap_and_calibration():
+    from estimation.maze.compare import markdown_table
+    row = {"method": "mcl", "seeds": 4, "success": 0.75, "converge_median": 3.0, "rmse": 0.12345, "rmse_ci": 0.0456,
+           "heading_deg": 4.56, "particles": 2345.6, "ms_per_step": 1.234, "note": ""}
+    plain = markdown_table([row, {"method": "ukf", "note": "cannot"}])
+    assert plain.splitlines() == [
+        "| method | success | steps to converge (median) | RMSE after (95% CI) | heading error | particles | ms/step |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+        "| mcl | 75% of 4 | 3 | 0.123 ± 0.046 | 4.6° | 2,346 | 1.23 |",
+        "| ukf | cannot | | | | | |"]
+    lost = {**row, "converge_median": math.nan, "rmse": math.nan, "rmse_ci": math.nan, "heading_deg": math.nan,
+            "particles": math.nan, "recovered": 0.5, "recovery_median": 7.0, "ece": 0.0123}
+    full = markdown_table([lost, {**row, "recovered": None}, {"method": "ukf", "note": "cannot"}]).splitlines()
+    assert full[0].endswith("| ms/step | recovered | recovery (median moves) | ECE |")
+    assert full[1] == "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    assert full[2] == "| mcl | 75% of 4 | — | — ± — | —° | — | 1.23 | 50% | 7 | 0.012 |"
+    assert full[3] == "| mcl | 75% of 4 | 3 | 0.123 ± 0.046 | 4.6° | 2,346 | 1.23 | — | — | — |"
+    assert full[4] == "| ukf | cannot |" + " |" * 8
+
+
+def test_reliability_table_and_the_results_rows_and_head():
+    from types import SimpleNamespace
+
+    from estimation.maze.compare import LocalizeResult, Score, reliability_table
+    walks = [SimpleNamespace(steps=2, kidnap=None, cells=np.array([0, 1, 2])) for _ in range(2)]
+    mcl = [SimpleNamespace(seconds=0.0, particles=None, confidence=np.array([0.05, 0.15, 0.95]),
+                           cells=np.array([0, 0, 2])) for _ in range(2)]
+    hmm = [SimpleNamespace(seconds=0.0, particles=None, confidence=np.array([0.55, 0.55, 0.55]),
+                           cells=np.array([0, 1, 2])) for _ in range(2)]
+    ukf = [SimpleNamespace(seconds=0.0, particles=None, confidence=None) for _ in range(2)]
+    sc = [Score(True, 0, 0.1, 0.1)] * 2
+    res = LocalizeResult("g", [3, 4], walks, {"mcl": mcl, "hmm": hmm, "ukf": ukf, "none": []},
+                         {"mcl": sc, "hmm": sc, "ukf": sc, "none": []}, True)
+    text = reliability_table(res, bins=4).splitlines()
+    # mcl: 0.05, 0.15 → bin 0 (one right of 2), 0.95 → bin 3 (right); hmm: 0.55 → bin 2, all right
+    assert text == ["| reported p(cell) | mcl: steps, right | hmm: steps, right |", "|---|---:|---:|",
+                    "| 0.0–0.2 | 4, 50% | — |", "| 0.2–0.5 | — | — |", "| 0.5–0.8 | — | 6, 100% |",
+                    "| 0.8–1.0 | 2, 100% | — |", f"| ECE | {(4 * 0.4 + 2 * 0.05) / 6:.3f} | 0.450 |"]
+    assert reliability_table(LocalizeResult("g", [], [], {"ukf": ukf}, {}, True)) == ""
+    assert [r["method"] for r in res.rows()] == ["mcl", "hmm", "ukf", "none"] and res.rows()[3]["note"]
+    assert LocalizeResult("g", [3], [], {"mcl": []}, {"mcl": []}, True).rows() == []
+    head = res.head(1)
+    assert head.seeds == [3] and head.walks == walks[:1] and head.tracks["mcl"] == mcl[:1]
+    assert head.scores["hmm"] == sc[:1] and (head.layout, head.global_) == ("g", True)
+
+
+def scripted_walk(cells, actions):
+    """A Walk on GRID's cells at yaw 0 whose 4 ranges say each cell's walls (ScriptedMaze's readings)."""
+    from estimation.maze.problem import Walk
+    env = ScriptedMaze(GRID)
+    ranges, poses = [], []
+    for c in cells:
+        env.cell = GRID.free_cells[c]
+        ranges.append(env._obs()[5:])
+        r, col = env.cell
+        poses.append([(col + 0.5) * 2.0, (3 - r - 0.5) * 2.0, 0.0])
+    return Walk(np.array(poses), np.array(actions), np.array(ranges), np.array(cells), cell_size=2.0)
+
+
+def test_run_hmm_is_forward_filtering_by_hand():
+    from types import SimpleNamespace
+
+    from estimation.maze.compare import run_hmm
+    # free cells of GRID in row-major order: 0 (0,0), 1 (0,1), 2 (0,2), 3 (1,0), 4 (1,2), 5 (2,0), 6 (2,1), 7 (2,2)
+    w = scripted_walk([0, 1, 2, 4, 7], [2, 2, 3, 3])  # east, east, south, south
+    setup = SimpleNamespace(lay=GRID, slip=0.2)
+    symbols = np.array([wall_symbol(GRID, GRID.free_cells[c]) for c in w.cells])
+    A = np.stack([transition_matrix(GRID, a, 0.2) for a in w.actions])
+    B = sensor_matrix(GRID, 0.1)
+    tr = run_hmm(setup, w, flip=0.1)
+    np.testing.assert_allclose(tr.beliefs, forward(np.full(8, 1 / 8), A, B, symbols)[0], rtol=1e-10)
+    best = tr.beliefs.argmax(axis=1)
+    assert tr.method == "hmm" and tr.cells.tolist() == best.tolist()
+    np.testing.assert_array_equal(tr.confidence, tr.beliefs[np.arange(5), best])
+    # the centre of the best cell, (c + ½, rows − r − ½) · 2 m; no heading
+    centres = np.array([[(c + 0.5) * 2, (3 - r - 0.5) * 2] for r, c in GRID.free_cells])
+    np.testing.assert_array_equal(tr.poses[:, :2], centres[best])
+    assert np.isnan(tr.poses[:, 2]).all() and tr.seconds > 0
+    start = run_hmm(setup, w, flip=0.1, start=0)
+    np.testing.assert_allclose(start.beliefs, forward(np.eye(8)[0], A, B, symbols)[0], rtol=1e-10)
+    assert start.cells.tolist() == [0, 1, 2, 4, 7]
+    # a belief the readings rule out (flip 0, the known start is the wrong cell) starts over uniform
+    lost = run_hmm(setup, w, flip=0.0, start=7)
+    assert lost.beliefs[0].tolist() == [1 / 8] * 8
+    stay = run_hmm(setup, scripted_walk([0, 0], [0]), flip=0.1, start=0)  # action 0: stay
+    assert stay.cells.tolist() == [0, 0] and stay.beliefs[1][0] == pytest.approx(1.0, abs=1e-3)
+
+
+def test_compare_runs_each_method_on_each_walk_and_reports_them():
+    from estimation.maze.compare import compare
+    from estimation.maze.mcl import Recovery
+    from estimation.maze.problem import MazeSetup
+    setup = MazeSetup("grid3x3")
+    calls, walks_done = [], []
+    res = compare(setup, ["hmm", "mcl", "ukf"], seeds=[3, 5], steps=2, global_=True, particles=40,
+                  recovery=Recovery(), both=True, callback=lambda m, s, t, state: calls.append((m, s, t, state.n)),
+                  on_walk=lambda i, r: walks_done.append((i, r.seeds, len(r.walks), len(r.tracks["mcl"]))))
+    assert list(res.tracks) == ["hmm", "mcl", "mcl+recovery", "ukf"] and res.tracks["ukf"] == []  # globally
+    assert res.seeds == [3, 5] and [w.steps for w in res.walks] == [2, 2] and res.global_ is True
+    assert walks_done == [(0, [3], 1, 1), (1, [3, 5], 2, 2)]
+    assert [c[:3] for c in calls] == [(m, s, t) for s in (3, 5) for m in ("mcl", "mcl+recovery") for t in range(3)]
+    assert all(n == 40 for *_, n in calls)
+    assert res.tracks["mcl"][0].particles.tolist() == [40, 40, 40]
+    assert res.tracks["hmm"][0].beliefs[0].tolist() != [1.0 if k == res.walks[0].cells[0] else 0.0 for k in range(8)]
+    tracking = compare(setup, ["ukf", "hmm"], seeds=[3], steps=2, global_=False)
+    assert len(tracking.tracks["ukf"]) == 1 and tracking.scores["ukf"][0].converged is not None
+    assert tracking.tracks["hmm"][0].beliefs[0].argmax() == tracking.walks[0].cells[0]  # from the known cell
+    with pytest.raises(ValueError, match=re.escape("method must be one of mcl, hmm, ukf, got 'pf'")):
+        compare(setup, ["pf"], seeds=[0], steps=1)
+
+
+def test_every_walk_recorded_without_a_limit_and_a_walk_without_tracks(tmp_path):
+    from types import SimpleNamespace
+
+    from estimation.record import log_localization, log_walk, read_localization
+    lay, walk, mcl, result, setup, cloud = walk_case()
+    seeds = []
+    recorded(tmp_path, lambda r: seeds.append(log_localization(r, result, setup, record_seeds=None, clouds={},
+                                                              summary=[])))
+    assert seeds == [[7, 9]]
+    bare = SimpleNamespace(seeds=[9], walks=[walk], tracks={"none": []})
+    got = read_localization(recorded(tmp_path / "b", lambda r: log_walk(r, bare, 0, setup, None)))
+    assert list(got["seeds"]) == [9] and got["seeds"][9]["poses"] == {} and got["summary"] == {}
+    np.testing.assert_array_equal(got["seeds"][9]["truth"], walk.poses)
