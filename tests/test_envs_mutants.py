@@ -235,6 +235,12 @@ def test_went_unstable_reads_each_counter():
         mujoco.mj_resetData(m, d)
         d.warning[int(w)].number = 1
         assert went_unstable(d) is True
+    # two at once (a bad velocity usually brings a bad acceleration): any count at all is an instability
+    for a, b in ((mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL),
+                 (mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC)):
+        mujoco.mj_resetData(m, d)
+        d.warning[int(a)].number, d.warning[int(b)].number = 1, 1
+        assert went_unstable(d) is True
     mujoco.mj_resetData(m, d)
     d.warning[int(mujoco.mjtWarning.mjWARN_CONTACTFULL)].number = 3  # not an instability
     assert went_unstable(d) is False
@@ -421,8 +427,9 @@ def test_maze_defaults_and_spaces_by_hand():
     n = env.range_noise
     assert (n.sigma_hit, n.p_short, n.lambda_short, n.p_max, n.p_rand) == (0.0, 0.0, 1.0, 0.0, 0.0)
     assert env.action_space.n == 5 and env.render() is None
-    r = _maze(layout="grid3x3", render_mode="rgb_array")._renderer
-    assert (r.width, r.height, r.camera) == (320, 240, "top")
+    env = _maze(layout="grid3x3", render_mode="rgb_array")  # gymnasium's wrappers read env.render_mode
+    assert env.render_mode == "rgb_array" and _maze(layout="grid3x3").render_mode is None
+    assert (env._renderer.width, env._renderer.height, env._renderer.camera) == (320, 240, "top")
     # LAB: 4 columns x 2 rows of 2 m cells; range_max = hypot(2 + 2, 4 + 2) * 2
     from sim.layouts import load_layout
     env = _maze(layout=load_layout(LAB, cell_size=2.0), n_rangefinders=4, render_mode="rgb_array", width=64, height=48)
@@ -570,7 +577,8 @@ def test_maze_range_noise_is_drawn_from_the_seed():
     from sim.range_noise import BeamNoise
     kw = dict(sigma_hit=0.1, p_short=0.1, lambda_short=2.0, p_max=0.05, p_rand=0.05)
     env = _maze(layout="grid3x3", **{f"range_{k}": v for k, v in kw.items()})
-    assert not env._exact_ranges
+    n = env.range_noise
+    assert (n.sigma_hit, n.p_short, n.lambda_short, n.p_max, n.p_rand) == (0.1, 0.1, 2.0, 0.05, 0.05) and not env._exact_ranges
     obs, info = env.reset(seed=5)
     want = BeamNoise(**kw, z_max=np.hypot(5, 5)).sample(info["ranges"], np.random.default_rng(5))
     assert obs[5:].tolist() == want.tolist() and obs[5:].tolist() != info["ranges"].tolist()
