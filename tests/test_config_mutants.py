@@ -3,7 +3,7 @@ TOML loading and the argparse options, each checked against exact, hand-worked v
 
 import argparse
 import dataclasses
-from pathlib import Path
+import io
 
 import pytest
 
@@ -330,3 +330,28 @@ def test_option_called_inside_a_test():
     a, b = Local(), Local()
     assert (a.n, a.xs, a.t, a.k) == (2, [1.5], {"a": [1]}, 3)
     assert type(a.xs) is list and type(a.t) is dict and a.xs is not b.xs and a.t is not b.t
+
+
+def test_toml_is_read_as_utf8_whatever_the_locale(tmp_path, monkeypatch):
+    """A config file is UTF-8 (as TOML requires), not the locale's encoding: with a latin-1 locale
+    (as pathlib's read_text sees it), 'é' still reads as 'é', not 'Ã©'."""
+    real = io.text_encoding
+    monkeypatch.setattr(io, "text_encoding", lambda enc, stacklevel=2: "latin-1" if enc is None else real(enc))
+    u = tmp_path / "u.toml"
+    u.write_bytes("mode = 'é'\n".encode())
+    assert u.read_text() == "mode = 'Ã©'\n"  # the patched locale is in force
+    assert C.load_toml(u) == {"mode": "é"}
+
+
+def test_a_renamed_boolean_flag_sets_its_field():
+    """A bool option whose flag differs from its name (like localize's --global for global_localization)
+    is stored under the field's name, both ways, so from_sources finds it."""
+    @dataclasses.dataclass
+    class Flags:
+        global_: bool = option(False, "everywhere", flag="global")
+
+    p = argparse.ArgumentParser(prog="t")
+    C.add_options(p, Flags)
+    assert vars(p.parse_args(["--global"])) == {"global_": True}
+    assert vars(p.parse_args(["--no-global"])) == {"global_": False}
+    assert C.from_sources(Flags, p.parse_args(["--global"])) == Flags(True)
