@@ -5,6 +5,7 @@ results' numbers worked out from their definitions, boundaries and exact message
 import math
 import re
 import threading
+import warnings
 
 import numpy as np
 import pytest
@@ -800,6 +801,10 @@ def test_score_of_a_kidnap_by_hand():
     assert score(w, tr, tail=2, within=1).recovered is False and score(w, tr, tail=2, within=1).recovery == 2
     assert score(w, tr, tail=3, within=2).recovered is False  # recovered must also end a success
     assert score(w, tr, tail=2).recovered is True  # within 40 by default
+    w5, tr5 = errs_case([0.1] + [3.0] * 41 + [0.1], kidnap=1)  # kidnapped at 1, back under ½ at 42: 41 moves
+    assert score(w5, tr5, tail=1).recovery == 41 and score(w5, tr5, tail=1).recovered is False
+    w6, tr6 = errs_case([0.1] + [3.0] * 40 + [0.1], kidnap=1)  # 40 moves: in time
+    assert score(w6, tr6, tail=1).recovered is True
     w2, tr2 = errs_case([0.1, 0.1, 3.0, 2.0], kidnap=2)
     s2 = score(w2, tr2, tail=1)
     assert s2.recovered is False and s2.recovery is None and s2.converged == 0
@@ -842,7 +847,11 @@ def test_summarise_by_hand():
                    "ms_per_step": pytest.approx(1e3 * 0.06 / 22), "note": ""}  # 5 + 7 + 10 steps
     none = [Score(False, None, math.nan, math.nan)]
     walks, tracks, _ = scored(none, steps=(3,), seconds=(0.0,))
-    row = summarise("hmm", walks, tracks, none, global_=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # NaN for no figures, not numpy's mean or std of nothing
+        row = summarise("hmm", walks, tracks, none, global_=False)
+        one = summarise("hmm", walks, tracks, [Score(True, 1, 0.1, 0.1)], global_=False)
+    assert one["rmse"] == 0.1 and math.isnan(one["rmse_ci"])  # one walk: no interval
     assert all(math.isnan(row[k]) for k in ("converge_median", "rmse", "rmse_ci", "heading_deg", "particles"))
     assert "recovered" not in row and "ece" not in row
     with pytest.raises(ValueError, match=re.escape("walks must hold at least one walk, got none")):
@@ -862,7 +871,9 @@ def test_summarise_kidnaps_and_calibration():
     assert row["ece"] == reliability(walks, tracks)[1] and row["ece"] > 0
     lost = [Score(True, 1, 0.1, 0.1, False, None)]
     walks, tracks, _ = scored(lost, steps=(2,), seconds=(0.0,), kidnap=1)
-    row = summarise("mcl", walks, tracks, lost, global_=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no median of nothing
+        row = summarise("mcl", walks, tracks, lost, global_=True)
     assert row["recovered"] == 0.0 and math.isnan(row["recovery_median"])
 
 
@@ -978,16 +989,25 @@ def test_compare_runs_each_method_on_each_walk_and_reports_them():
     from estimation.maze.mcl import Recovery
     from estimation.maze.problem import MazeSetup
     setup = MazeSetup("grid3x3")
-    calls, walks_done = [], []
+    calls, walks_done, recoveries = [], [], set()
+    recovery = Recovery(0.01, 0.2)
     res = compare(setup, ["hmm", "mcl", "ukf"], seeds=[3, 5], steps=2, global_=True, particles=40,
-                  recovery=Recovery(), both=True, callback=lambda m, s, t, state: calls.append((m, s, t, state.n)),
+                  recovery=recovery, both=True, callback=lambda m, s, t, state: calls.append((m, s, t, state.n))
+                  or recoveries.add((m, state.recovery)),
                   on_walk=lambda i, r: walks_done.append((i, r.seeds, len(r.walks), len(r.tracks["mcl"]))))
     assert list(res.tracks) == ["hmm", "mcl", "mcl+recovery", "ukf"] and res.tracks["ukf"] == []  # globally
     assert res.seeds == [3, 5] and [w.steps for w in res.walks] == [2, 2] and res.global_ is True
     assert walks_done == [(0, [3], 1, 1), (1, [3, 5], 2, 2)]
     assert [c[:3] for c in calls] == [(m, s, t) for s in (3, 5) for m in ("mcl", "mcl+recovery") for t in range(3)]
     assert all(n == 40 for *_, n in calls)
+    assert recoveries == {("mcl", None), ("mcl+recovery", recovery)}  # with both: without it, then with it
+    alone = set()
+    compare(setup, ["mcl"], seeds=[3], steps=1, recovery=recovery, particles=20,
+            callback=lambda m, s, t, state: alone.add((m, s, state.recovery)))
+    assert alone == {("mcl", 3, recovery)}  # without both, mcl runs with the recovery
     assert res.tracks["mcl"][0].particles.tolist() == [40, 40, 40]
+    from estimation.maze.compare import run_mcl
+    np.testing.assert_array_equal(res.tracks["mcl"][1].poses, run_mcl(setup, res.walks[1], n=40, seed=5).poses)
     assert res.tracks["hmm"][0].beliefs[0].tolist() != [1.0 if k == res.walks[0].cells[0] else 0.0 for k in range(8)]
     tracking = compare(setup, ["ukf", "hmm"], seeds=[3], steps=2, global_=False)
     assert len(tracking.tracks["ukf"]) == 1 and tracking.scores["ukf"][0].converged is not None
@@ -1009,3 +1029,136 @@ def test_every_walk_recorded_without_a_limit_and_a_walk_without_tracks(tmp_path)
     got = read_localization(recorded(tmp_path / "b", lambda r: log_walk(r, bare, 0, setup, None)))
     assert list(got["seeds"]) == [9] and got["seeds"][9]["poses"] == {} and got["summary"] == {}
     np.testing.assert_array_equal(got["seeds"][9]["truth"], walk.poses)
+
+
+def test_run_mcl_is_the_filter_stepped_by_hand():
+    from estimation.maze.compare import run_mcl
+    from estimation.maze.mcl import KLD, MCL
+    from estimation.maze.problem import MazeSetup, walk
+    setup = MazeSetup("grid3x3")
+    w = walk(setup, steps=3, seed=2)
+
+    def by_hand(count, init_noise, kld=None, sensor="beam"):
+        rng = np.random.default_rng(6)
+        init = w.poses[0] + rng.standard_normal((count, 3)) * 0.05 if init_noise else None
+        m = MCL(setup.walls, n=count, slip=setup.slip, sensor=setup.sensor(sensor), init=init, kld=kld, seed=rng)
+        out = []
+        for t in range(4):
+            if t:
+                m.predict(int(w.actions[t - 1]))
+            m.update(w.ranges[t])
+            pose, cov = m.estimate()
+            out.append((pose, cov, m.n, *m.confidence(pose)))
+        return out
+
+    seen = []
+    tr = run_mcl(setup, w, n=30, seed=6, callback=lambda t, m: seen.append((t, m.n)))
+    want = by_hand(30, False)
+    assert tr.method == "mcl" and seen == [(0, 30), (1, 30), (2, 30), (3, 30)] and tr.seconds > 0
+    np.testing.assert_array_equal(tr.poses, [p for p, *_ in want])
+    np.testing.assert_array_equal(tr.cov, [c for _, c, *_ in want])
+    assert tr.particles.tolist() == [30] * 4 and tr.cells.tolist() == [c for *_, c, _ in want]
+    np.testing.assert_array_equal(tr.confidence, [p for *_, p in want])
+    local = run_mcl(setup, w, n=25, seed=6, global_=False, sensor="likelihood-field")  # a tight cloud at the start
+    np.testing.assert_array_equal(local.poses, [p for p, *_ in by_hand(25, True, sensor="likelihood-field")])
+    kld = KLD(min_particles=20, max_particles=60)
+    assert run_mcl(setup, w, n=None, seed=6, kld=kld).particles[0] <= 60
+    np.testing.assert_array_equal(run_mcl(setup, w, n=None, seed=6, kld=kld, global_=False).poses,
+                                  [p for p, *_ in by_hand(20, True, kld=kld)])
+
+
+def test_run_ukf_is_filterpys_ukf_as_documented():
+    # the UKF written out from run_ukf's docstring and comments: (x, y, yaw) from the true start, P0 = (5 cm)²,
+    # Q = diag(q, q, 0.7 q)², Merwe points α = 1, β = 2, κ = 0, a reading beyond gate · √(σ² + Pxx + Pyy) of its
+    # prediction or at max range given variance 1e6, P's eigenvalues clipped at 1e-6
+    from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+    from estimation.maze.compare import run_ukf, wrap
+    from estimation.maze.mcl import MotionModel, sample_motion
+    from estimation.maze.problem import MazeSetup, walk
+    from estimation.maze.range_models import beam_angles
+    setup = MazeSetup("grid3x3")
+    w = walk(setup, steps=30, seed=0)  # a walk whose sigma points' yaws cross ±π: they must be wrapped
+    sigma, gate, q = 0.3, 2.0, 0.1
+    angles = beam_angles(w.ranges.shape[1])
+    rng = np.random.default_rng(0)
+
+    def fx(x, dt, action=0):
+        return sample_motion(np.atleast_2d(x), int(action), rng, walls=setup.walls, slip=0.0,
+                             model=MotionModel.exact())[0]
+
+    def hx(x):
+        return setup.table.expected(np.full(len(angles), x[0]), np.full(len(angles), x[1]), x[2] + angles)
+
+    def x_mean(s, wm):
+        return np.array([wm @ s[:, 0], wm @ s[:, 1], math.atan2(wm @ np.sin(s[:, 2]), wm @ np.cos(s[:, 2]))])
+
+    def res_x(a, b):
+        d = np.subtract(a, b)
+        d[2] = wrap(d[2])
+        return d
+
+    ukf = UnscentedKalmanFilter(3, len(angles), 1.0, hx, fx, MerweScaledSigmaPoints(3, 1.0, 2.0, 0.0, subtract=res_x),
+                                x_mean_fn=x_mean, residual_x=res_x)
+    ukf.x, ukf.P, ukf.Q = w.poses[0].copy(), np.eye(3) * 0.05 ** 2, np.diag([q, q, 0.7 * q]) ** 2
+    poses, covs = [], []
+    gated = 0
+    for t in range(31):
+        if t:
+            ukf.predict(action=int(w.actions[t - 1]))
+        z = w.ranges[t]
+        far = np.abs(z - hx(ukf.x)) > gate * math.sqrt(sigma ** 2 + ukf.P[0, 0] + ukf.P[1, 1])
+        gated += int(np.count_nonzero(far | (z >= setup.walls.range_max)))
+        ukf.update(z, R=np.diag(np.where(far | (z >= setup.walls.range_max), 1e6, sigma ** 2)))
+        ukf.x[2] = wrap(ukf.x[2])
+        vals, vecs = np.linalg.eigh(0.5 * (ukf.P + ukf.P.T))
+        ukf.P = (vecs * np.maximum(vals, 1e-6)) @ vecs.T
+        poses.append(ukf.x.copy())
+        covs.append(ukf.P[:2, :2].copy())
+    tr = run_ukf(setup, w, sigma=sigma, gate=gate, q=q)
+    assert tr.method == "ukf" and tr.seconds > 0
+    np.testing.assert_array_equal(tr.poses, poses)  # the same arithmetic, bit for bit
+    np.testing.assert_array_equal(tr.cov, covs)
+    assert gated > 0  # some readings were gated out
+    w = walk(setup, steps=4, seed=1)
+    default = run_ukf(setup, w)  # σ 0.2, gate 3, q 0.15
+    np.testing.assert_allclose(default.poses, run_ukf(setup, w, sigma=0.2, gate=3.0, q=0.15).poses, rtol=0)
+    assert not np.allclose(default.poses, run_ukf(setup, w, sigma=sigma, gate=gate, q=q).poses, rtol=0, atol=1e-9)
+
+
+def test_the_methods_time_themselves_on_the_clock(monkeypatch):
+    from types import SimpleNamespace
+
+    from estimation.maze import compare as mc
+    from estimation.maze.problem import MazeSetup, walk
+    setup = MazeSetup("grid3x3")
+    w = walk(setup, steps=3, seed=2)
+    ticks = iter(range(10, 10_000))
+    monkeypatch.setattr(mc, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    # one tick a reading of the clock: MCL reads it before and after each of its 4 steps, 1 s a step
+    assert mc.run_mcl(setup, w, n=20, seed=1).seconds == 4.0
+    assert mc.run_hmm(setup, w, flip=0.1).seconds == 1.0  # read before and after the whole walk
+    assert mc.run_ukf(setup, w).seconds == 1.0
+
+
+def test_compare_defaults_chooser_sensor_progress(capsys, monkeypatch):
+    from estimation.maze.compare import compare, run_ukf
+    from estimation.maze.problem import MazeSetup
+    setup = MazeSetup("grid3x3")
+    res = compare(setup, ["hmm"], seeds=[1])
+    assert res.walks[0].steps == 40 and res.global_ is False  # the default walk
+    chosen, sensors = [], set()
+    res = compare(setup, ["mcl", "ukf"], seeds=[2, 4], steps=2, particles=20, sensor="likelihood-field",
+                  chooser=lambda seed: chosen.append(seed) or (lambda t, obs, info: 2),
+                  callback=lambda m, s, t, state: sensors.add(type(state.sensor).__name__))
+    assert chosen == [2, 4] and res.walks[0].actions.tolist() == [2, 2] and sensors == {"LikelihoodField"}
+    # the UKF's σ is the setup's model noise, not run_ukf's default
+    np.testing.assert_array_equal(res.tracks["ukf"][0].poses,
+                                  run_ukf(setup, res.walks[0], sigma=setup.model_noise["sigma_hit"]).poses)
+    assert setup.model_noise["sigma_hit"] != 0.2
+    capsys.readouterr()
+    monkeypatch.setattr("tqdm.std.tqdm.monitor_interval", 0)
+    monkeypatch.setattr("tqdm.std.tqdm._lock", threading.RLock(), raising=False)
+    compare(setup, ["hmm"], seeds=[1, 2], steps=1, progress=True)
+    err = capsys.readouterr().err
+    assert "/2 " in err and "seed/s]" in err and not err.endswith("\n")  # cleared at the end
