@@ -12,14 +12,19 @@ improved; each stage's value never falls at any belief of the set. Starting from
 lower bound min R / (1 − γ), every vector is the value of a policy, so V(b) never exceeds
 the true optimum, nor the MDP's V(b) = Σ_s b(s) V_MDP(s).
 
+Random actions can miss the beliefs that a good policy meets. With ``rounds`` > 1 the set
+grows by the beliefs met by the policy found so far (PBVI's belief expansion by simulation),
+and Perseus goes on from its vectors, so no value of the set ever falls.
+
     from learning.pbvi import pbvi
-    alphas = pbvi(model, n_beliefs=500, seed=0)
+    alphas = pbvi(model, n_beliefs=500, rounds=2, seed=0)
     alphas.value(model.start), alphas.action(b)
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from collections.abc import Callable
 
 import numpy as np
 
@@ -50,22 +55,30 @@ class AlphaVectors:
 
 
 def belief_points(model: POMDP, n: int, *, seed: int | np.random.Generator | None = None,
-                  horizon: int = 30) -> np.ndarray:
-    """``n`` distinct beliefs reached by random actions from the start belief (restarting after
-    ``horizon`` steps or a terminal state), the start belief first: shape (n, S)."""
+                  horizon: int = 30, policy: Callable[[np.ndarray], int] | None = None, epsilon: float = 0.2,
+                  known: np.ndarray | None = None) -> np.ndarray:
+    """``n`` distinct beliefs reached from the start belief (restarting after ``horizon`` steps or
+    a terminal state), the start belief first: shape (n, S). The actions are random, or with
+    ``policy`` its own (a random one with probability ``epsilon``), so that the beliefs are those
+    the policy meets. With ``known`` (k, S), only beliefs not already there are returned."""
     if n < 1:
         raise ValueError(f"n must be >= 1, got {n}")
+    if not 0.0 <= epsilon <= 1.0:
+        raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     S, A, Z = model.n_states, model.n_actions, model.n_observations
-    out = [model.start.copy()]
-    seen = {model.start.round(9).tobytes()}
+    seen = set() if known is None else {b.round(9).tobytes() for b in np.asarray(known, dtype=np.float64)}
+    out = []
+    if model.start.round(9).tobytes() not in seen:
+        out.append(model.start.copy())
+        seen.add(model.start.round(9).tobytes())
     attempts = 0
     while len(out) < n and attempts < 50 * n:
         s = int(rng.choice(S, p=model.start))
         b = model.start.copy()
         for _ in range(horizon):
             attempts += 1
-            a = int(rng.integers(A))
+            a = int(rng.integers(A)) if policy is None or rng.random() < epsilon else int(policy(b))
             s = int(rng.choice(S, p=model.T[a, s]))
             z = int(rng.choice(Z, p=model.O[a, s]))
             b, _ = model.update(b, a, z)
@@ -78,23 +91,43 @@ def belief_points(model: POMDP, n: int, *, seed: int | np.random.Generator | Non
                 out.append(b.copy())
                 if len(out) == n:
                     break
-    return np.array(out)
+    return np.array(out).reshape(len(out), S)
 
 
-def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = None, max_stages: int = 1000,
-         tol: float = 1e-6, batch: int = 8, seed: int | np.random.Generator | None = None) -> AlphaVectors:
+def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = None, rounds: int = 1,
+         max_stages: int = 1000, tol: float = 1e-6, batch: int = 8,
+         seed: int | np.random.Generator | None = None) -> AlphaVectors:
     """Perseus on ``beliefs`` (default: :func:`belief_points` of ``n_beliefs``) until no belief's
     value rises by more than ``tol`` in a stage, or ``max_stages``; ``batch`` beliefs are backed
-    up at a time."""
+    up at a time. Each of ``rounds − 1`` further rounds adds up to ``n_beliefs`` beliefs that the
+    policy so far meets (ε = 0.2) and goes on from its vectors: the beliefs a first set missed
+    are those where that policy goes wrong (dithering between look-alike places, say)."""
+    if rounds < 1:
+        raise ValueError(f"rounds must be >= 1, got {rounds}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     B = belief_points(model, n_beliefs, seed=rng) if beliefs is None else np.asarray(beliefs, dtype=np.float64)
     if B.ndim != 2 or B.shape[1] != model.n_states or len(B) < 1:
         raise ValueError(f"beliefs must be (n, S) = (n, {model.n_states}) with n >= 1, got shape {B.shape}")
     g = model.gamma
-    R = model.R
-    low = R.min() / (1.0 - g) if g < 1.0 else R.min()
+    low = model.R.min() / (1.0 - g) if g < 1.0 else model.R.min()
     V = np.full((1, model.n_states), low)
     acts = np.zeros(1, dtype=np.int64)
+    stages = 0
+    for r in range(rounds):
+        if r:
+            more = belief_points(model, n_beliefs, seed=rng, policy=AlphaVectors(V, acts).action, known=B)
+            if not len(more):
+                break
+            B = np.vstack([B, more])
+        V, acts, ran, converged = _perseus(B, V, acts, model, rng, max_stages=max_stages, tol=tol, batch=batch)
+        stages += ran
+    return AlphaVectors(V, acts, stages, converged)
+
+
+def _perseus(B: np.ndarray, V: np.ndarray, acts: np.ndarray, model: POMDP, rng: np.random.Generator, *,
+             max_stages: int, tol: float, batch: int) -> tuple[np.ndarray, np.ndarray, int, bool]:
+    """Perseus' stages on the beliefs ``B`` from the vectors ``V`` (and their actions):
+    ``(V, actions, stages run, converged)``."""
     values = B @ V.T
     for stage in range(1, max_stages + 1):
         old = values.max(axis=1)  # V(b) for each belief of the set
@@ -125,8 +158,8 @@ def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = Non
         V, acts = V[keep], acts[keep]
         values = B @ V.T
         if np.max(values.max(axis=1) - old) <= tol:
-            return AlphaVectors(V, acts, stage, True)
-    return AlphaVectors(V, acts, max_stages, False)
+            return V, acts, stage, True
+    return V, acts, max_stages, False
 
 
 def _backup(Bs: np.ndarray, V: np.ndarray, model: POMDP) -> tuple[np.ndarray, np.ndarray]:

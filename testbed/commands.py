@@ -205,7 +205,8 @@ def _run_navigate(args) -> int:
           f"at most {cfg.max_steps} moves, discount {cfg.gamma}\n")
     print(navigate.markdown_table(rows))
     if "pbvi" in result.build_seconds:
-        print(f"\npbvi: {cfg.pbvi_beliefs} belief points, solved in {result.build_seconds['pbvi']:.1f} s")
+        print(f"\npbvi: {cfg.pbvi_beliefs} belief points a round, {cfg.pbvi_rounds} round(s), "
+              f"solved in {result.build_seconds['pbvi']:.1f} s")
     print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
     print(open_hint([rrd]))
     return 0
@@ -239,6 +240,8 @@ def _setup_pomdp(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=int, default=None, help="steps per simulated episode (default: until the "
                    "discount has fallen below 0.001)")
     p.add_argument("--beliefs", type=int, default=500, help="pbvi: belief points (default: 500)")
+    p.add_argument("--rounds", type=int, default=1, help="pbvi: rounds of belief points; each after the first adds "
+                   "--beliefs more, those that the policy so far meets (default: 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the belief points and the simulation (default: 0)")
     p.add_argument("--json", type=Path, default=None, help="also write the result as JSON to this file")
 
@@ -253,7 +256,8 @@ def _run_pomdp(args) -> int:
     from learning.pbvi import pbvi
     from learning.pomdp import mdp_q
     from learning.pomdp_file import PomdpFileError, read_pomdp
-    for name, v, low in (("--simulate", args.simulate, 1), ("--beliefs", args.beliefs, 1), ("--seed", args.seed, 0)):
+    for name, v, low in (("--simulate", args.simulate, 1), ("--beliefs", args.beliefs, 1),
+                         ("--rounds", args.rounds, 1), ("--seed", args.seed, 0)):
         if v < low:
             raise CliError(f"{name} = {v}: must be >= {low}", 2)
     if args.horizon is not None and args.horizon < 1:
@@ -270,7 +274,7 @@ def _run_pomdp(args) -> int:
         policy, value = QMDP(Q), float(np.max(model.start @ Q))
         detail = "the MDP's values on the start belief: an upper bound"
     else:
-        alphas = pbvi(model, n_beliefs=args.beliefs, seed=args.seed)
+        alphas = pbvi(model, n_beliefs=args.beliefs, rounds=args.rounds, seed=args.seed)
         policy, value = AlphaPolicy(alphas, model.n_actions), alphas.value(model.start)
         detail = f"{len(alphas.vectors)} alpha vectors, {alphas.stages} stages" + \
             ("" if alphas.converged else " (stopped before converging)")

@@ -65,7 +65,10 @@ class NavigateConfig:
                           high_open=True)
     threshold: float = option(0.5, "dual: the normalised belief entropy at and above which it moves to learn "
                               "where it is", low=0.0, high=1.0)
-    pbvi_beliefs: int = option(500, "pbvi: belief points", low=1, high=10_000)
+    pbvi_beliefs: int = option(500, "pbvi: belief points (a round)", low=1, high=10_000)
+    pbvi_rounds: int = option(1, "pbvi: rounds of belief points; each after the first adds as many again, "
+                              "beliefs that the policy so far meets, and solves on from its vectors", low=1,
+                              high=20)
     pbvi_tol: float = option(1e-3, "pbvi: stop when no belief's value rises by more than this in a stage",
                              low=0.0, high=1.0, low_open=True)
     record_seeds: int = option(1, "record every step of the first this many seeds", low=0, high=100_000)
@@ -169,7 +172,8 @@ def make_policies(cfg: NavigateConfig, world: World) -> tuple[dict, dict]:
         elif name == "dual":
             out[name] = Dual(world.model, world.Q, threshold=cfg.threshold, moves=(1, 2, 3, 4))
         elif name == "pbvi":
-            alphas = pbvi(world.model, n_beliefs=cfg.pbvi_beliefs, tol=cfg.pbvi_tol, seed=cfg.seed)
+            alphas = pbvi(world.model, n_beliefs=cfg.pbvi_beliefs, rounds=cfg.pbvi_rounds, tol=cfg.pbvi_tol,
+                          seed=cfg.seed)
             out[name] = AlphaPolicy(alphas, world.model.n_actions)
         else:  # learned:FILE, checked against this maze
             path = name[len("learned:"):]
@@ -336,7 +340,7 @@ def run(cfg: NavigateConfig, *, out: Path, stem: str, progress: bool = False, me
     def seed_done(i, result):
         with deferred():
             if i < cfg.record_seeds:
-                for name, eps in result.episodes.items():
+                for eps in result.episodes.values():
                     log_navigation_walk(recorder, world.lay, eps[i], MAZE_ACTIONS)
             so_far[:] = [(i + 1, result)]
 

@@ -2,6 +2,7 @@
 end to end; the calibration of the reported cell probability."""
 
 import json
+
 import numpy as np
 import pytest
 
@@ -136,6 +137,17 @@ def test_the_pomdp_command_on_tiger_and_on_a_bad_file(tmp_path, cli):
     assert res.returncode == 2 and len(res.stderr.strip().splitlines()) == 1
     assert "O: listen : tiger-left: the probabilities over each observation sum to 1.1" in res.stderr
     assert "bad.pomdp:" in res.stderr and not (tmp_path / "b.json").exists()
+
+
+def test_the_pomdp_commands_rounds_of_belief_points(tmp_path, cli):
+    tiger = models_dir() / "pomdp" / "tiger.pomdp"
+    # 2 random beliefs alone give the blind −20 (listening for ever); 2 more in each of two more rounds,
+    # those the policy so far meets, reach SARSOP's 19.3714
+    res = cli("pomdp", tiger, "--beliefs", "2", "--rounds", "3", "--simulate", "50", "--json", tmp_path / "t.json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "t.json").read_text())["value"] == pytest.approx(19.3714, rel=0.001)
+    res = cli("pomdp", tiger, "--rounds", "0")
+    assert res.returncode == 2 and res.stderr.strip().splitlines() == ["testbed pomdp: error: --rounds = 0: must be >= 1"]
 
 
 def test_the_active_walk_runs_beside_the_random_one(tmp_path):

@@ -272,3 +272,92 @@ def test_at_the_fixed_point_a_belief_that_kept_its_value_is_skipped(monkeypatch)
     assert (res.stages, res.converged) == (2, True)
     assert res.value(np.array([0.9, 0.1])) == pytest.approx(3.0, abs=1e-12)
     assert calls == [1, 1]
+
+
+def _look_or_wait():
+    """Three states that never change; action 0 shows the state (z = s), action 1 shows nothing
+    (always z = 0... read as no news: every state gives it). Start [½, ½, 0]."""
+    O = np.array([np.eye(3), np.tile([1.0, 0.0, 0.0], (3, 1))])
+    return POMDP(np.array([np.eye(3)] * 2), O, np.zeros((2, 3)), 0.9, [0.5, 0.5, 0.0])
+
+
+def test_belief_points_follow_a_given_policy_and_its_epsilon():
+    m = _look_or_wait()
+    # always waiting, the belief never leaves the start: the start alone, once the budget is spent
+    waited = belief_points(m, 3, seed=0, policy=lambda b: 1, epsilon=0.0)
+    assert waited.tolist() == [[0.5, 0.5, 0.0]]
+    # always looking: the start and the two cells it can be in, nothing else
+    looked = belief_points(m, 3, seed=0, policy=lambda b: 1 - 1, epsilon=0.0)
+    assert sorted(map(tuple, looked.tolist())) == [(0.0, 1.0, 0.0), (0.5, 0.5, 0.0), (1.0, 0.0, 0.0)]
+    # waiting but with ε = 1: every action random, so it looks in time
+    assert len(belief_points(m, 3, seed=0, policy=lambda b: 1, epsilon=1.0)) == 3
+    for eps in (-0.1, 1.5):
+        with pytest.raises(ValueError, match=_msg(f"epsilon must be in [0, 1], got {eps}")):
+            belief_points(m, 3, policy=lambda b: 1, epsilon=eps)
+
+
+def test_belief_points_leave_out_the_known_ones():
+    m = _look_or_wait()
+    new = belief_points(m, 5, seed=0, known=np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0]]))
+    assert new.tolist() == [[0.0, 1.0, 0.0]]  # neither the start nor the known cell again
+    none = belief_points(m, 5, seed=0, known=np.array([[0.5, 0.5, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+    assert none.shape == (0, 3)
+
+
+def test_later_rounds_add_the_beliefs_the_policy_meets_and_go_on_from_its_vectors(monkeypatch):
+    import learning.pbvi as mod
+
+    calls = []
+    points = mod.belief_points
+
+    def traced(model, n, **kw):
+        out = points(model, n, **kw)
+        calls.append((n, kw.get("policy") is not None, None if kw.get("known") is None else len(kw["known"]), len(out)))
+        return out
+
+    monkeypatch.setattr(mod, "belief_points", traced)
+    m = _listen_or_reset(gamma=0.9)
+    one = pbvi(m, n_beliefs=6, seed=0)
+    calls.clear()
+    three = pbvi(m, n_beliefs=6, rounds=3, seed=0)
+    # round 1 as before; rounds 2 and 3 each ask the policy so far for 6 new beliefs beyond the set
+    assert [c[:3] for c in calls] == [(6, False, None), (6, True, 6), (6, True, 12)]
+    assert three.stages > one.stages and three.converged
+    # going on from its own vectors, a later round never lowers the value of a belief of the first set
+    # (the same seed draws the same first set)
+    first = belief_points(m, 6, seed=0)
+    assert all(three.value(b) >= one.value(b) - 1e-12 for b in first)
+    assert any(three.value(b) > one.value(b) + 1e-3 for b in first)
+
+
+def test_rounds_stop_when_no_new_belief_is_met_and_must_be_at_least_one():
+    m = _seen_three_ways()
+    one, more = pbvi(m, n_beliefs=3, seed=0), pbvi(m, n_beliefs=3, rounds=4, seed=0)
+    assert (more.stages, more.converged) == (one.stages, True)  # all 3 beliefs are in the first set
+    with pytest.raises(ValueError, match=_msg("rounds must be >= 1, got 0")):
+        pbvi(m, rounds=0)
+
+
+def test_known_beliefs_are_matched_to_9_decimals_whatever_their_dtype():
+    m = _listen_or_reset(gamma=0.9)
+    B = belief_points(m, 6, seed=0)
+    # the same seed walks the same way, meeting B's beliefs (listening: 0.8 / 0.3 likelihoods, far from
+    # round numbers) first: every one is known, so none comes back
+    more = belief_points(m, 6, seed=0, known=B)
+    assert not any(np.allclose(r, b) for r in more for b in B)
+    # known beliefs given as ints are the same beliefs
+    m3 = _look_or_wait()
+    new = belief_points(m3, 5, seed=0, known=np.array([[1, 0, 0], [0, 1, 0]]))
+    assert new.tolist() == [[0.5, 0.5, 0.0]]
+    # a start belief of a third is known when given
+    third = POMDP(np.eye(2)[None], np.full((1, 2, 1), 1.0), np.zeros((1, 2)), 0.9, [1 / 3, 2 / 3])
+    assert belief_points(third, 2, seed=0, known=np.array([[1 / 3, 2 / 3]])).shape == (0, 2)
+
+
+def test_pbvi_with_rounds_is_reproducible_by_seed():
+    m = _listen_or_reset(gamma=0.9)
+    a, b = pbvi(m, n_beliefs=3, rounds=3, seed=4), pbvi(m, n_beliefs=3, rounds=3, seed=4)
+    assert np.array_equal(a.vectors, b.vectors) and np.array_equal(a.actions, b.actions) and a.stages == b.stages
+    g = np.random.default_rng(4)
+    c = pbvi(m, n_beliefs=3, rounds=3, seed=g)
+    assert np.array_equal(c.vectors, a.vectors)  # a Generator is used as it is

@@ -69,6 +69,15 @@ def test_tiger_is_read_as_its_textbook_definition():
     assert m.O[0].tolist() == [[0.85, 0.15], [0.15, 0.85]]
 
 
+def test_pbvis_later_rounds_find_the_beliefs_two_random_ones_miss_on_tiger():
+    m = read_pomdp(TIGER)
+    # 2 random beliefs: the start and one after a listen, too few to learn that opening pays; the
+    # blind bound's listening for ever is worth −1 / (1 − 0.95) = −20. Two more rounds of 2 beliefs
+    # each, those the policy so far meets, reach SARSOP's 19.3714
+    assert pbvi(m, n_beliefs=2, seed=0).value(m.start) == pytest.approx(-20.0, abs=1e-4)
+    assert pbvi(m, n_beliefs=2, rounds=3, seed=0).value(m.start) == pytest.approx(19.3714, rel=1e-4)
+
+
 def test_pbvi_on_tiger_is_within_1_percent_of_sarsops_value():
     m = read_pomdp(TIGER)
     alphas = pbvi(m, n_beliefs=50, seed=0, tol=1e-7, max_stages=3000)
