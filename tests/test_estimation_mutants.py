@@ -303,10 +303,10 @@ def test_summarise_by_hand_at_the_band_edges():
     assert row["pos_rmse"] == pytest.approx(0.2) and row["pos_rmse_ci"] == pytest.approx(0.196)
     assert row["vel_rmse"] == pytest.approx(0.4) and row["vel_rmse_ci"] == pytest.approx(0.196)
     assert row["loglik"] == -6.0 and row["loglik_ci"] == pytest.approx(1.96 * math.sqrt(32) / math.sqrt(2))
-    assert row["us_per_step"] == pytest.approx(1e6 * 0.008 / 8)  # 8 ms over 8 steps: 1000 µs
+    assert row["us_per_step"] == pytest.approx(1000.0, rel=1e-12)  # 8 ms over 8 steps: 1000 µs
     assert (row["scenario"], row["filter"], row["particles"], row["seeds"]) == ("s", "KF", None, 2)
     assert "smoothed_rmse" not in row
-    with pytest.raises(ValueError, match=re.escape("traces must hold at least one trace, got none")):
+    with pytest.raises(ValueError, match="^" + re.escape("traces must hold at least one trace, got none") + "$"):
         summarise([])
     sm = summarise([trace(smoothed=np.zeros((2, 2)), smoothed_rmse=0.1), trace(smoothed=None, smoothed_rmse=0.3)])
     assert sm["smoothed_rmse"] == pytest.approx(0.2) and sm["smoothed_rmse_ci"] == pytest.approx(0.196)
@@ -331,8 +331,8 @@ def test_write_rows_csv_json_and_the_refusal(tmp_path):
 
     from estimation.cart.compare import CompareResult, write_rows
     rows = [{"a": 1, "b": 2.5}, {"a": 3, "c": "x"}]
-    p = write_rows(rows, tmp_path / "new" / "t.csv")  # the folder is made
-    assert p == tmp_path / "new" / "t.csv"
+    p = write_rows(rows, tmp_path / "new" / "sub" / "t.csv")  # the folders are made
+    assert p == tmp_path / "new" / "sub" / "t.csv"
     assert p.read_text().splitlines() == ["a,b,c", "1,2.5,", "3,,x"]
     assert list(csv.DictReader(open(p)))[1] == {"a": "3", "b": "", "c": "x"}
     j = CompareResult(rows, [], {}).write(tmp_path / "t.json")
@@ -345,12 +345,12 @@ def test_markdown_table_by_hand():
     from estimation.cart.compare import markdown_table
     row = {"scenario": "gaussian", "filter": "PF", "particles": 200, "pos_rmse": 0.012345, "pos_rmse_ci": 0.00123,
            "vel_rmse": 0.5, "vel_rmse_ci": 0.25, "nees": 2.345, "nees_lo": 1.48, "nees_hi": 2.59,
-           "nees_in_band": 0.875, "nis": 1.0, "nis_lo": 0.5, "nis_hi": 1.5, "nis_in_band": 0.5,
+           "nees_in_band": 0.6, "nis": 1.0, "nis_lo": 0.5, "nis_hi": 1.5, "nis_in_band": 0.9,
            "us_per_step": 12.6, "loglik": -3.14}
     head = ("| scenario | filter | N | pos RMSE (95% CI) | vel RMSE (95% CI) | NEES [band] in-band | "
             "NIS [band] in-band | µs/step | log-lik |")
-    line = ("| gaussian | PF | 200 | 0.0123 ± 0.0012 | 0.5000 ± 0.2500 | 2.35 [1.48, 2.59] 88% | "
-            "1.00 [0.50, 1.50] 50% | 13 | -3.1 |")
+    line = ("| gaussian | PF | 200 | 0.0123 ± 0.0012 | 0.5000 ± 0.2500 | 2.35 [1.48, 2.59] 60% | "
+            "1.00 [0.50, 1.50] 90% | 13 | -3.1 |")
     assert markdown_table([row]) == "\n".join([head, "|---|---|---:|---:|---:|---:|---:|---:|---:|", line])
     kf = {**row, "filter": "KF", "particles": None, "smoothed_rmse": 0.00456, "smoothed_rmse_ci": 0.0001}
     assert markdown_table([kf, row]).splitlines() == [
@@ -360,11 +360,12 @@ def test_markdown_table_by_hand():
 
 def test_compare_runs_every_applicable_job_and_reports_each_seed():
     from estimation.cart.compare import compare
-    done = []
+    done, rows_seen = [], []
     res = compare(["range", "gaussian"], ["kf", "pf", "apf"], particles=[8, 16], seeds=[4, 6], steps=5,
                   keep_clouds=2, smoothing=True,
                   on_run=lambda run, traces, result: done.append(
-                      (run.scenario.name, run.seed, [(t.filter, t.particles) for t in traces], len(result.traces))))
+                      (run.scenario.name, run.seed, [(t.filter, t.particles) for t in traces], len(result.traces)))
+                  or rows_seen.append(result.rows))
     pfs = [("PF", 8), ("PF", 16), ("APF", 8), ("APF", 16)]
     # the KF needs a linear sensor: not on range
     assert done == [("range", 4, pfs, 4), ("range", 6, pfs, 8),
@@ -373,7 +374,11 @@ def test_compare_runs_every_applicable_job_and_reports_each_seed():
     assert all(len(r.truth) == 5 for r in res.runs["range"])
     assert [(r["scenario"], r["filter"], r["particles"], r["seeds"]) for r in res.rows] == [
         ("range", f, n, 2) for f, n in pfs] + [("gaussian", "KF", None, 2)] + [("gaussian", f, n, 2) for f, n in pfs]
-    assert all("smoothed_rmse" in r for r in res.rows)
+    assert all("smoothed_rmse" in r for r in res.rows) and rows_seen == [[]] * 4  # the rows come at the end
+    plain = compare(["gaussian"], ["pf"], particles=[5], seeds=[1], steps=2)
+    assert plain.traces[0].clouds == [] and plain.traces[0].smoothed is None and "smoothed_rmse" not in plain.rows[0]
+    rough = compare(["gaussian"], ["pf"], particles=[5], seeds=[1], steps=2, roughening=0.5)  # to the filter
+    assert not np.array_equal(rough.traces[0].x, plain.traces[0].x)
     assert [c[0] for c in res.traces[0].clouds] == [0, 2, 4]
 
 
@@ -1162,3 +1167,29 @@ def test_compare_defaults_chooser_sensor_progress(capsys, monkeypatch):
     compare(setup, ["hmm"], seeds=[1, 2], steps=1, progress=True)
     err = capsys.readouterr().err
     assert "/2 " in err and "seed/s]" in err and not err.endswith("\n")  # cleared at the end
+
+
+def test_the_filters_defaults_kwargs_and_timer(monkeypatch):
+    from types import SimpleNamespace
+
+    from estimation.cart import compare as cc
+    problem, (run,) = cart_case()
+    assert cc.make_filter("pf", problem, run).particles.shape == (1000, 2)  # 1000 particles by default
+    assert cc.filter_for("apf", problem, run.x0_mean, run.P0).particles.shape == (1000, 2)
+    assert cc.run_filter("pf", problem, run, keep_clouds=6).clouds[0][1].shape == (1000, 2)
+    plain = cc.run_filter("pf", problem, run, 30)
+    rough = cc.run_filter("pf", problem, run, 30, roughening=0.5)  # passed through to the particle filter
+    assert not np.array_equal(plain.x, rough.x)
+    # the clock read before and after each step's predict + update: one tick each, 12 steps, 12 s
+    ticks = iter(range(100, 10_000))
+    monkeypatch.setattr(cc, "time", SimpleNamespace(perf_counter=lambda: float(next(ticks))))
+    assert cc.run_filter("kf", problem, run).seconds == 12.0
+
+
+def test_nees_overflow_is_inf_without_a_warning():
+    from estimation.cart.compare import nees_steps
+    e = np.array([[1e200, 1e200], [1.0, 0.0]])
+    P = np.array([np.diag([1e-200, 1e-200]), np.diag([4.0, 1.0])])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # 1e400 · 2 overflows: inf, the filter's claimed certainty, quietly
+        assert nees_steps(e, P).tolist() == [math.inf, 0.25]  # 1² / 4
