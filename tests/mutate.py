@@ -106,6 +106,13 @@ TESTS = {
                                    "tests/test_maze_problem_mutants.py"],
     "estimation/maze/localize.py": ["tests/test_hmm.py", "tests/test_estimation_mutants.py"],
     "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py", "tests/test_estimation_mutants.py"],
+    # the packages' __init__ modules: their re-exports, lazy names and light imports
+    "sim/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
+    "sim/recording/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
+    "learning/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
+    "estimation/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
+    "estimation/cart/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
+    "estimation/maze/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
     "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py", "tests/test_config_mutants.py"],
     "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
     "testbed/sweep/spec.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
@@ -125,7 +132,7 @@ TESTS = {
 #: test that records and renders there hangs until mutmut times it out, a spurious "timeout"
 ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py": "forkserver",
              **{f"testbed/sweep/{m}.py": "forkserver" for m in (
-                                                      "spec", "grid", "aggregate", "store", "metrics", "summary")}}
+                                                      "__init__", "spec", "grid", "aggregate", "store", "metrics", "summary")}}
 # the envs' survivors reach the render and AsyncVectorEnv tests, which hang in a forked worker
 ISOLATION.update({m: "forkserver" for m in ("sim/worlds.py", "sim/cart_env.py", "sim/maze_env.py")})
 
