@@ -121,11 +121,17 @@ def draw_points(frame: np.ndarray, uv: np.ndarray, colors: np.ndarray, size: int
     uint8); later points cover earlier ones, points outside the frame are dropped (in place)."""
     h, w = frame.shape[:2]
     base = np.floor(np.asarray(uv, dtype=np.float64)).astype(np.int64) - (size - 1) // 2
-    for dy in range(size):
-        for dx in range(size):
-            x, y = base[:, 0] + dx, base[:, 1] + dy
-            ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-            frame[y[ok], x[ok]] = colors[ok]
+    offs = np.arange(size)
+    # every pixel of every square, point by point: (n, dy, dx) flattened
+    x = (base[:, 0, None, None] + offs[None, None, :]).repeat(size, axis=1).ravel()
+    y = (base[:, 1, None, None] + offs[None, :, None]).repeat(size, axis=2).ravel()
+    c = np.repeat(np.asarray(colors), size * size, axis=0)
+    ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    x, y, c = x[ok], y[ok], c[ok]
+    # numpy leaves the order of repeated writes open: keep each pixel's last one, so later points win
+    _, first_from_end = np.unique((y * w + x)[::-1], return_index=True)
+    last = len(x) - 1 - first_from_end
+    frame[y[last], x[last]] = c[last]
 
 
 def weight_colors(weights: np.ndarray) -> np.ndarray:

@@ -47,9 +47,9 @@ TESTS = {
     "sim/traveller_env.py": ["tests/test_envs.py", "tests/test_envs_mutants.py"],
     "sim/worlds.py": ["tests/test_envs.py", "tests/test_layouts.py", "tests/test_envs_mutants.py"],
     "sim/maze_model.py": ["tests/test_envs.py", "tests/test_hmm.py", "tests/test_maze_model_mutants.py"],
-    "sim/render.py": ["tests/test_envs.py"],
-    "sim/video.py": ["tests/test_video.py", "tests/test_record_video.py"],
-    "sim/drawing.py": ["tests/test_video.py"],
+    "sim/render.py": ["tests/test_envs.py", "tests/test_render_mutants.py"],
+    "sim/video.py": ["tests/test_video.py", "tests/test_record_video.py", "tests/test_render_mutants.py"],
+    "sim/drawing.py": ["tests/test_video.py", "tests/test_render_mutants.py"],
     "sim/recording/reader.py": ["tests/test_recording.py", "tests/test_export.py", "tests/test_recording_mutants.py"],
     "sim/recording/writer.py": ["tests/test_recording.py", "tests/test_recording_mutants.py"],
     "sim/recording/diff.py": ["tests/test_diff.py", "tests/test_recording.py", "tests/test_verify.py",
@@ -135,6 +135,8 @@ ISOLATION = {"testbed/record_video.py": "forkserver", "testbed/sweep/backends.py
                                                       "__init__", "spec", "grid", "aggregate", "store", "metrics", "summary")}}
 # the envs' survivors reach the render and AsyncVectorEnv tests, which hang in a forked worker
 ISOLATION.update({m: "forkserver" for m in ("sim/worlds.py", "sim/cart_env.py", "sim/maze_env.py")})
+# GL contexts are not fork-safe: forked workers timed out on mutants that plainly do not loop
+ISOLATION.update({m: "forkserver" for m in ("sim/render.py", "sim/drawing.py", "sim/video.py")})
 
 COPY = ["sim", "learning", "estimation", "testbed", "models", "tests", "pyproject.toml"]
 

@@ -1,0 +1,317 @@
+"""sim/render.py and sim/drawing.py by hand: frame shapes and dtypes, the camera and scene option a
+frame is rendered with, the lazy GL context and its closing, and each overlay's pixels at positions
+worked out by hand (pixel ``i`` covers ``[i, i+1)``; a pixel is set when its centre is inside)."""
+
+
+import mujoco
+import numpy as np
+import pytest
+
+from sim import drawing
+from sim.render import OffscreenRenderer, gl_available
+
+# a red box seen from a named camera above, and a rangefinder (in a body of its own: it ignores its
+# own body's geoms) whose ray, drawn by default, crosses the view: frames tell camera and option apart
+_XML = """
+<mujoco>
+  <worldbody>
+    <light pos="0 0 3"/>
+    <camera name="top" pos="0 0 2" xyaxes="1 0 0 0 1 0"/>
+    <geom type="box" size="0.2 0.2 0.2" rgba="1 0 0 1"/>
+    <body pos="-0.6 0.1 0.05"><site name="ray" zaxis="1 0 0"/></body>
+  </worldbody>
+  <sensor><rangefinder site="ray"/></sensor>
+</mujoco>
+"""
+
+
+@pytest.fixture
+def scene():
+    model = mujoco.MjModel.from_xml_string(_XML)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return model, data
+
+
+def _direct(model, data, w, h, camera, rays: bool):
+    """The frame mujoco.Renderer makes itself, with rangefinder rays on or off."""
+    opt = mujoco.MjvOption()
+    opt.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] = rays
+    with mujoco.Renderer(model, h, w) as r:
+        r.update_scene(data, camera=camera, scene_option=opt)
+        return r.render().copy()
+
+
+def test_default_frame_is_240_by_320_rgb_uint8(scene, needs_gl):
+    model, data = scene
+    r = OffscreenRenderer(model)
+    assert (r.width, r.height, r.camera) == (320, 240, -1)
+    frame = r.render(data)
+    assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8
+    r.close()
+
+
+def test_frames_are_height_by_width_from_the_named_camera_without_rays(scene, needs_gl):
+    model, data = scene
+    r = OffscreenRenderer(model, width=48, height=32, camera="top")
+    assert r._renderer is None  # no GL context until the first frame
+    frame = r.render(data)
+    assert frame.shape == (32, 48, 3)
+    np.testing.assert_array_equal(frame, _direct(model, data, 48, 32, "top", rays=False))
+    # the free camera gives another picture: the camera asked for is the one used
+    assert not np.array_equal(frame, _direct(model, data, 48, 32, -1, rays=False))
+    r.close()
+
+
+def test_rangefinder_rays_are_hidden_and_only_they(scene, needs_gl):
+    model, data = scene
+    r = OffscreenRenderer(model, width=64, height=64, camera="top")
+    assert r.option.flags[mujoco.mjtVisFlag.mjVIS_RANGEFINDER] == 0
+    # every other flag keeps MuJoCo's default
+    default = mujoco.MjvOption().flags
+    others = [i for i in range(len(default)) if i != mujoco.mjtVisFlag.mjVIS_RANGEFINDER]
+    assert list(r.option.flags[others]) == list(default[others])
+    frame = r.render(data)
+    with_rays = _direct(model, data, 64, 64, "top", rays=True)
+    assert not np.array_equal(with_rays, _direct(model, data, 64, 64, "top", rays=False))  # the ray shows
+    np.testing.assert_array_equal(frame, _direct(model, data, 64, 64, "top", rays=False))
+    r.close()
+
+
+def test_the_context_is_made_once_and_close_lets_a_new_one_be_made(scene, needs_gl):
+    model, data = scene
+    r = OffscreenRenderer(model, width=16, height=16, camera="top")
+    r.close()  # closing before any frame is harmless
+    assert r._renderer is None
+    first = r.render(data).copy()
+    inner = r._renderer
+    assert inner is not None
+    r.render(data)
+    assert r._renderer is inner  # reused, not remade per frame
+    r.close()
+    assert r._renderer is None
+    r.close()  # twice is harmless too
+    np.testing.assert_array_equal(r.render(data), first)  # a fresh context after closing
+    r.close()
+
+
+def _probe() -> bool:
+    try:
+        mujoco.GLContext(16, 16).free()
+        return True
+    except Exception:
+        return False
+
+
+def test_gl_available_says_what_a_probe_of_our_own_finds(monkeypatch):
+    # not through needs_gl: that asks gl_available itself, and a wrong False would skip the test
+    assert gl_available() is _probe()
+
+    def no_gl(*_a, **_k):
+        raise RuntimeError("no display")
+    monkeypatch.setattr(mujoco, "GLContext", no_gl)
+    assert gl_available() is False
+
+
+# --- drawing: frames are (H, W, 3) uint8; pixel (col, row) has its centre at (col + 0.5, row + 0.5)
+
+
+def _blank(h=12, w=12):
+    return np.zeros((h, w, 3), dtype=np.uint8)
+
+
+def _set(frame):
+    """The (col, row) pixels that are not black."""
+    rows, cols = np.nonzero(frame.any(axis=2))
+    return set(zip(cols.tolist(), rows.tolist(), strict=True))
+
+
+def test_hull_is_counter_clockwise_from_the_lowest_corner_without_inner_or_collinear_points():
+    pts = np.array([[2, 2], [1, 1], [0, 0], [1, 0], [2, 0], [0, 2]], dtype=float)
+    np.testing.assert_array_equal(drawing.hull(pts), [[0, 0], [2, 0], [2, 2], [0, 2]])
+
+
+def test_disc_takes_the_centres_within_the_radius_boundary_included():
+    f = _blank()
+    drawing.draw_disc(f, (5.5, 5.5), 2.0, (9, 8, 7))
+    # offsets (dx, dy) of pixel centres from the disc's centre with dx² + dy² <= 4: (±2, 0) on the edge
+    want = {(5 + dx, 5 + dy) for dx in range(-2, 3) for dy in range(-2, 3) if dx * dx + dy * dy <= 4}
+    assert _set(f) == want and len(want) == 13
+    assert tuple(f[5, 7]) == (9, 8, 7)
+
+
+def test_disc_and_shapes_off_the_frame_change_nothing():
+    f = _blank()
+    drawing.draw_disc(f, (-10, -10), 2.0, (255, 0, 0))
+    drawing.draw_disc(f, (30, 5), 2.0, (255, 0, 0))
+    drawing.draw_line(f, (20, 20), (30, 30), (255, 0, 0))
+    drawing.draw_polygon(f, np.array([[20, 20], [30, 20], [30, 30.0]]), (255, 0, 0))
+    drawing.shade_rect(f, 20, 20, 30, 30, (255, 0, 0), 0.5)
+    assert not f.any()
+
+
+def test_disc_clipped_at_the_frame_corner():
+    f = _blank(4, 4)
+    drawing.draw_disc(f, (0.5, 0.5), 1.0, (1, 1, 1))
+    assert _set(f) == {(0, 0), (1, 0), (0, 1)}
+
+
+def test_ring_keeps_the_band_between_radius_minus_width_and_radius():
+    f = _blank()
+    drawing.draw_ring(f, (5.5, 5.5), 2.0, (1, 2, 3))  # width 1: 1 <= d² <= 4, the centre left out
+    want = {(5 + dx, 5 + dy) for dx in range(-2, 3) for dy in range(-2, 3) if 1 <= dx * dx + dy * dy <= 4}
+    assert _set(f) == want and len(want) == 12
+    g = _blank()
+    drawing.draw_ring(g, (5.5, 5.5), 1.0, (1, 2, 3), width=3.0)  # wider than the radius: a full disc
+    assert _set(g) == {(5, 5), (4, 5), (6, 5), (5, 4), (5, 6)}
+
+
+def test_line_within_half_its_width_of_the_segment_ends_included():
+    f = _blank()
+    drawing.draw_line(f, (1, 5.5), (8, 5.5), (0, 255, 0))
+    # width 1: centres at most 0.5 away, so columns 0 and 8 (0.5 past each end) are in, rows 4 and 6 are not
+    assert _set(f) == {(c, 5) for c in range(0, 9)}
+    g = _blank()
+    drawing.draw_line(g, (1, 5.5), (8, 5.5), (0, 255, 0), width=3.0)
+    assert {(c, r) for c in range(0, 10) for r in (4, 5, 6)} - {(9, 4), (9, 6)} == _set(g)
+
+
+def test_a_diagonal_line_stops_at_its_ends():
+    f = _blank()
+    drawing.draw_line(f, (0.5, 0.5), (4.5, 4.5), (5, 5, 5))
+    # the neighbours of the diagonal are 1/√2 away; (5, 5) lies √2 past the end
+    assert _set(f) == {(i, i) for i in range(5)}
+
+
+def test_a_line_of_one_point_is_a_dot_of_half_a_pixel():
+    f = _blank()
+    drawing.draw_line(f, (3.5, 3.5), (3.5, 3.5), (5, 5, 5), width=0.2)  # at least half a pixel
+    assert _set(f) == {(3, 3)}
+
+
+def test_polygon_either_way_round_boundary_included():
+    sq = np.array([[1.5, 1.5], [3.5, 1.5], [3.5, 3.5], [1.5, 3.5]])
+    want = {(c, r) for c in (1, 2, 3) for r in (1, 2, 3)}
+    for pts in (sq, sq[::-1]):
+        f = _blank()
+        drawing.draw_polygon(f, pts, (7, 7, 7))
+        assert _set(f) == want
+    tri = np.array([[0.5, 0.5], [6.5, 0.5], [0.5, 6.5]])
+    f = _blank()
+    drawing.draw_polygon(f, tri, (7, 7, 7))
+    assert _set(f) == {(c, r) for c in range(7) for r in range(7) if c + r <= 6}
+    # its first three points in a line: the orientation is taken as counter-clockwise (in pixel terms)
+    g = _blank()
+    drawing.draw_polygon(g, np.array([[0.5, 0.5], [3.5, 0.5], [6.5, 0.5], [0.5, 6.5]]), (7, 7, 7))
+    assert _set(g) == _set(f)
+
+
+def test_polygon_of_fewer_than_three_points_draws_nothing():
+    f = _blank()
+    drawing.draw_polygon(f, np.array([[1.0, 1.0], [5.0, 5.0]]), (7, 7, 7))
+    assert not f.any()
+
+
+def test_rect_inclusive_either_corner_first():
+    for args in ((1.5, 1.5, 3.5, 4.5), (3.5, 4.5, 1.5, 1.5)):
+        f = _blank()
+        drawing.draw_rect(f, *args, (3, 3, 3))
+        assert _set(f) == {(c, r) for c in (1, 2, 3) for r in (1, 2, 3, 4)}
+
+
+def test_shade_rect_blends_rounds_and_clips():
+    f = _blank()
+    f[:] = 200
+    drawing.shade_rect(f, 1.5, 1.5, 2.5, 2.5, (0, 40, 101), 0.5)
+    # 0.5·200 + 0.5·(0, 40, 101) = (100, 120, 150.5 -> 150, round half to even)
+    assert tuple(f[1, 1]) == (100, 120, 150) and tuple(f[2, 2]) == (100, 120, 150)
+    assert tuple(f[0, 0]) == (200, 200, 200) and tuple(f[3, 3]) == (200, 200, 200)
+    g = _blank()
+    g[:] = 1
+    drawing.shade_rect(g, 0.5, 0.5, 0.5, 0.5, (4, 0, 0), 0.375)  # 0.625 + 1.5 = 2.125 -> 2; 0.625 -> 1
+    assert tuple(g[0, 0]) == (2, 1, 1)
+    h = _blank()
+    h[:] = 200
+    drawing.shade_rect(h, 0.5, 0.5, 1.5, 0.5, (255, 0, 0), 1.5)  # past 1: clipped to 0..255, not wrapped
+    assert tuple(h[0, 0]) == (255, 0, 0) and tuple(h[0, 1]) == (255, 0, 0)
+    k = _blank()
+    k[:] = 200
+    drawing.shade_rect(k, 0.5, 0.5, 5.5, 5.5, (0, 0, 0), -0.5)  # no opacity: nothing
+    drawing.shade_rect(k, 0.5, 0.5, 5.5, 5.5, (0, 0, 0), 0.0)
+    assert (k == 200).all()
+
+
+def test_points_are_squares_clipped_later_over_earlier():
+    f = _blank(6, 6)
+    uv = np.array([[2.7, 3.2], [5.9, 0.0], [6.0, 0.0], [-0.1, 1.0], [1.0, 6.0], [0.0, -0.5]])
+    colors = np.arange(18, dtype=np.uint8).reshape(6, 3) + 1
+    drawing.draw_points(f, uv, colors)
+    assert _set(f) == {(2, 3), (5, 0)}
+    assert tuple(f[3, 2]) == (1, 2, 3) and tuple(f[0, 5]) == (4, 5, 6)
+    g = _blank(6, 6)
+    drawing.draw_points(g, np.array([[2.5, 2.5], [3.5, 3.5]]), np.array([[1, 1, 1], [2, 2, 2]], np.uint8), size=3)
+    assert _set(g) == {(c, r) for c in range(1, 5) for r in range(1, 5)} - {(4, 1), (1, 4)}
+    # the second covers the first where they overlap (it did not: the squares were drawn offset by
+    # offset, so the first square's far corner was written over the second's near one)
+    assert tuple(g[2, 2]) == (2, 2, 2) and tuple(g[3, 3]) == (2, 2, 2) and tuple(g[1, 1]) == (1, 1, 1)
+    one = _blank(2, 2)
+    drawing.draw_points(one, np.array([[1.2, 1.2], [1.7, 1.9]]), np.array([[1, 1, 1], [2, 2, 2]], np.uint8))
+    assert tuple(one[1, 1]) == (2, 2, 2)
+    h = _blank(6, 6)
+    drawing.draw_points(h, np.array([[2.5, 2.5]]), np.array([[1, 1, 1]], np.uint8), size=2)
+    assert _set(h) == {(2, 2), (3, 2), (2, 3), (3, 3)}  # an even size grows right and down
+
+
+def test_weight_colors_blue_to_red_relative_to_the_heaviest():
+    got = drawing.weight_colors(np.array([0.0, 1.0, 2.0]))
+    # r = 0, 0.5, 1: (40 + 215r, 60 + 40(1 - r), 255(1 - r)); 147.5 and 127.5 round to even
+    np.testing.assert_array_equal(got, [[40, 100, 255], [148, 80, 128], [255, 60, 0]])
+    assert got.dtype == np.uint8
+    np.testing.assert_array_equal(drawing.weight_colors(np.zeros(2)), [[40, 100, 255]] * 2)
+    assert drawing.weight_colors(np.array([])).shape == (0, 3)
+
+
+def _caption(text, w, strip_h, color, background):
+    """The strip by hand: pillow's default font at 3/4 of its height, left-centred strip_h / 4 in."""
+    from PIL import Image, ImageDraw, ImageFont
+    img = Image.new("RGB", (w, strip_h), background)
+    font = ImageFont.load_default(size=max(8, int(strip_h * 0.75)))
+    ImageDraw.Draw(img).text((max(2, strip_h // 4), strip_h // 2), text, fill=color, font=font, anchor="lm")
+    return np.asarray(img, dtype=np.uint8)
+
+
+def test_text_strip_across_the_top_only():
+    f = _blank(280, 120)
+    f[:] = 77
+    drawing.draw_text(f, "Step 12", color=(255, 255, 0), background=(0, 0, 90))
+    # 280 // 14 = 20 rows of caption, the rest untouched
+    np.testing.assert_array_equal(f[:20], _caption("Step 12", 120, 20, (255, 255, 0), (0, 0, 90)))
+    assert (f[20:] == 77).all()
+    assert tuple(f[0, 0]) == (0, 0, 90) and (f[:20] == (255, 255, 0)).all(axis=2).any()
+    g = _blank(28, 64)  # a small frame: at least 10 rows, white on black by default
+    drawing.draw_text(g, "ab")
+    np.testing.assert_array_equal(g[:10], _caption("ab", 64, 10, (255, 255, 255), (0, 0, 0)))
+    assert not g[10:].any()
+    k = _blank(40, 64)
+    drawing.draw_text(k, "xy", height=16)
+    np.testing.assert_array_equal(k[:16], _caption("xy", 64, 16, (255, 255, 255), (0, 0, 0)))
+    assert not k[16:].any()
+
+
+def test_text_strip_taller_than_the_frame_is_cut():
+    f = _blank(6, 40)
+    drawing.draw_text(f, "hi", height=12)
+    np.testing.assert_array_equal(f, _caption("hi", 40, 12, (255, 255, 255), (0, 0, 0))[:6])
+
+
+def test_text_cache_holds_at_most_257_strips_then_starts_over():
+    drawing._FONT_CACHE.clear()
+    f = _blank(14, 16)
+    for i in range(257):
+        drawing.draw_text(f, str(i))
+    assert len(drawing._FONT_CACHE) == 257
+    again = drawing._FONT_CACHE[("0", 16, 10, (255, 255, 255), (0, 0, 0))]
+    drawing.draw_text(f, "0")  # cached: the same strip, the cache not cleared
+    assert drawing._FONT_CACHE[("0", 16, 10, (255, 255, 255), (0, 0, 0))] is again
+    drawing.draw_text(f, "new")
+    assert list(drawing._FONT_CACHE) == [("new", 16, 10, (255, 255, 255), (0, 0, 0))]
