@@ -315,3 +315,68 @@ def test_text_cache_holds_at_most_257_strips_then_starts_over():
     assert drawing._FONT_CACHE[("0", 16, 10, (255, 255, 255), (0, 0, 0))] is again
     drawing.draw_text(f, "new")
     assert list(drawing._FONT_CACHE) == [("new", 16, 10, (255, 255, 255), (0, 0, 0))]
+
+
+def test_hull_keeps_a_vertex_barely_outside_and_sorts_by_x_first():
+    pts = np.array([[0, 0], [2, 0], [2, 2], [0, 2], [1, -0.2]], dtype=float)
+    np.testing.assert_array_equal(drawing.hull(pts), [[0, 0], [1, -0.2], [2, 0], [2, 2], [0, 2]])
+    pts = np.array([[3, 4], [2, 2], [0, 0], [4, 1], [1, 3]], dtype=float)  # (2, 2) inside
+    np.testing.assert_array_equal(drawing.hull(pts), [[0, 0], [4, 1], [3, 4], [1, 3]])
+
+
+def test_ring_off_centre_with_a_wide_hole():
+    f = _blank()
+    drawing.draw_ring(f, (4.5, 6.5), 3.0, (1, 2, 3))  # width 1: 4 <= d² <= 9, (±2, 0) on the inner edge
+    want = {(4 + dx, 6 + dy) for dx in range(-3, 4) for dy in range(-3, 4) if 4 <= dx * dx + dy * dy <= 9}
+    assert _set(f) == want and (6, 6) in want
+
+
+def test_line_short_segment_and_no_extension_past_its_start():
+    f = _blank()
+    drawing.draw_line(f, (3.5, 3.5), (4.5, 3.5), (5, 5, 5))  # one pixel long: both ends' pixels
+    assert _set(f) == {(3, 3), (4, 3)}
+    g = _blank()
+    # (1, 7)'s centre lies on the line through the ends, √2 before the start: more than half of 2 away
+    drawing.draw_line(g, (2.5, 6.5), (6.5, 2.5), (5, 5, 5), width=2.0)
+    assert (2, 6) in _set(g) and (1, 7) not in _set(g) and (7, 1) not in _set(g)
+
+
+def test_polygon_away_from_the_diagonal():
+    want = {(c, r) for c in (1, 2, 3) for r in (5, 6, 7)}
+    f = _blank()
+    drawing.draw_polygon(f, np.array([[1.5, 5.5], [3.5, 5.5], [3.5, 7.5], [1.5, 7.5]]), (7, 7, 7))
+    assert _set(f) == want
+    g = _blank()
+    drawing.draw_polygon(g, np.array([[5.5, 1.5], [8.5, 1.5], [8.5, 3.5], [5.5, 3.5]]), (7, 7, 7))
+    assert _set(g) == {(c, r) for c in (5, 6, 7, 8) for r in (1, 2, 3)}
+
+
+def test_shade_rect_leaves_the_pixels_beside_it():
+    f = _blank()
+    f[:] = 200
+    drawing.shade_rect(f, 1.5, 1.5, 2.5, 2.5, (0, 0, 0), 0.5)
+    assert _set(f) == {(c, r) for c in range(12) for r in range(12)}  # nothing black
+    assert {(c, r) for c in range(12) for r in range(12) if f[r, c, 0] != 200} == {(1, 1), (2, 1), (1, 2), (2, 2)}
+
+
+def test_points_at_the_left_edge_in_a_tall_frame_and_repeats_keep_the_last():
+    f = _blank(5, 2)
+    drawing.draw_points(f, np.array([[0.2, 4.0], [1.5, 0.5], [0.5, 2.5]]), np.full((3, 3), 9, np.uint8))
+    assert _set(f) == {(0, 4), (1, 0), (0, 2)}
+    g = _blank(6, 6)
+    drawing.draw_points(g, np.array([[1, 1], [1.5, 1.5], [4, 4]]), np.array([[1] * 3, [2] * 3, [3] * 3], np.uint8))
+    assert tuple(g[1, 1]) == (2, 2, 2) and tuple(g[4, 4]) == (3, 3, 3)
+
+
+def test_weight_colors_light_weights_and_out_of_range_ones():
+    # the heaviest weight is red even below 1; r = 0.3: 104.5 and 178.5 round to even
+    np.testing.assert_array_equal(drawing.weight_colors(np.array([0.0, 0.5])), [[40, 100, 255], [255, 60, 0]])
+    np.testing.assert_array_equal(drawing.weight_colors(np.array([3.0, 10.0])), [[104, 88, 178], [255, 60, 0]])
+    # a negative weight stays a colour: clipped into 0..255, not wrapped
+    np.testing.assert_array_equal(drawing.weight_colors(np.array([-1.0, 1.0])), [[0, 140, 255], [255, 60, 0]])
+
+
+def test_text_strip_of_odd_height_centres_on_the_whole_row():
+    f = _blank(20, 64)
+    drawing.draw_text(f, "Tg", height=11)
+    np.testing.assert_array_equal(f[:11], _caption("Tg", 64, 11, (255, 255, 255), (0, 0, 0)))
