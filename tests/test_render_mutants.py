@@ -3,6 +3,10 @@ frame is rendered with, the lazy GL context and its closing, and each overlay's 
 worked out by hand (pixel ``i`` covers ``[i, i+1)``; a pixel is set when its centre is inside)."""
 
 
+import re
+from types import SimpleNamespace
+
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
@@ -380,3 +384,152 @@ def test_text_strip_of_odd_height_centres_on_the_whole_row():
     f = _blank(20, 64)
     drawing.draw_text(f, "Tg", height=11)
     np.testing.assert_array_equal(f[:11], _caption("Tg", 64, 11, (255, 255, 255), (0, 0, 0)))
+
+
+# --- video: the camera's projection by hand, the writer's errors and its all-or-nothing file
+
+_CAM_XML = """
+<mujoco>
+  <worldbody>
+    <camera name="down" pos="0 0 2" xyaxes="1 0 0 0 1 0" fovy="90"/>
+    <camera name="turned" pos="0 0 2" xyaxes="0 1 0 -1 0 0" fovy="90"/>
+    <geom type="plane" size="1 1 0.1"/>
+  </worldbody>
+</mujoco>
+"""
+
+
+def _projection(camera):
+    from sim.video import Projection
+    model = mujoco.MjModel.from_xml_string(_CAM_XML)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    return Projection(model, data, camera, 64, 48)
+
+
+def test_projection_by_hand():
+    # fovy 90: focal = 0.5 · 48 / tan 45° = 24 pixels; the ground is 2 m below the camera
+    proj = _projection("down")
+    pts = np.array([[0, 0, 0], [1, 0.5, 0], [1, 0, 1.0]])
+    np.testing.assert_allclose(proj(pts), [[32, 24], [32 + 24 / 2, 24 - 24 * 0.5 / 2], [32 + 24, 24]])
+    assert proj.scale(np.array([0, 0, 0.0])) == pytest.approx(12) and proj.scale(np.array([0, 0, 1.0])) == pytest.approx(24)
+    # a camera turned 90°: its x is the world's y, its y the world's −x; by index as well as by name
+    np.testing.assert_allclose(_projection("turned")(np.array([1.0, 0, 0])), [[32, 24 + 24 / 2]])
+    np.testing.assert_allclose(_projection(1)(np.array([0, 1.0, 0])), [[32 + 24 / 2, 24]])
+
+
+def test_writer_refuses_an_unknown_codec_and_names_the_missing_package(monkeypatch, tmp_path):
+    from sim import video
+    with pytest.raises(video.VideoError, match=re.escape("codec 'vp9': choose from h264, av1")):
+        video.VideoWriter(tmp_path / "x.mp4", 5, codec="vp9")
+    imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+
+    def missing():
+        raise RuntimeError("no ffmpeg")
+    monkeypatch.setattr(imageio_ffmpeg, "get_ffmpeg_exe", missing)
+    msg = 'cannot write MP4 here (no ffmpeg); install the video extra: pip install ".[video]"'
+    with pytest.raises(video.VideoError, match=re.escape(msg)):
+        video.check_writer(False)
+    video.check_writer(True)  # a GIF needs no ffmpeg
+    assert not list(tmp_path.iterdir())
+
+
+def test_gif_appears_only_when_closed_with_its_frame_duration_and_loop(tmp_path):
+    from PIL import Image
+
+    from sim import video
+    path = tmp_path / "run.gif"
+    w = video.VideoWriter(path, 4, gif=True)
+    assert w.part == tmp_path / ".run.gif.part.gif"
+    for v in (0, 255):
+        w.write(np.full((8, 8, 3), v, np.uint8))
+    assert w.frames == 2 and not path.exists()
+    assert w.close() == path and path.exists() and not w.part.exists()
+    with Image.open(path) as im:
+        assert im.n_frames == 2 and im.info["duration"] == 250 and im.info["loop"] == 0
+
+
+def test_a_failed_with_block_leaves_no_file(tmp_path):
+    from sim import video
+    path = tmp_path / "run.gif"
+    with pytest.raises(KeyError), video.VideoWriter(path, 4, gif=True) as w:
+        w.write(np.zeros((8, 8, 3), np.uint8))
+        raise KeyError("stop")
+    assert not list(tmp_path.iterdir())
+    with video.VideoWriter(path, 4, gif=True) as w:
+        w.write(np.zeros((8, 8, 3), np.uint8))
+    assert [p.name for p in tmp_path.iterdir()] == ["run.gif"]
+
+
+class _Counter(gym.Env):
+    """A stand-in MuJoCo env: qpos (t, −t) after step t, reward t."""
+
+    observation_space = action_space = gym.spaces.Discrete(2)
+
+    def __init__(self):
+        self.model, self.data, self.t = SimpleNamespace(nq=2), SimpleNamespace(qpos=np.zeros(2)), 0
+
+    def reset(self, *, seed=None, options=None):
+        self.t = 0
+        return 0, {}
+
+    def step(self, action):
+        self.t += 1
+        self.data.qpos[:] = (self.t, -self.t)
+        return 0, float(self.t), False, False, {}
+
+
+def test_episode_poses_keeps_the_picked_episodes_with_run_steps_and_returns():
+    from sim.video import EpisodePoses
+    got = []
+    env = EpisodePoses(_Counter(), lambda e: e != 1, lambda *a: got.append(a))
+    for steps in (2, 1, 3):
+        env.reset()
+        for _ in range(steps):
+            env.step(0)
+    assert [g[0] for g in got] == [0]  # episode 1 not picked; episode 2 still open
+    env.finish()
+    env.finish()  # handed over once
+    (e0, q0, s0, r0), (e2, q2, s2, r2) = got
+    assert (e0, r0, e2, r2) == (0, 3.0, 2, 6.0)
+    np.testing.assert_array_equal(q0, [[1, -1], [2, -2]])
+    np.testing.assert_array_equal(s0, [0, 1])
+    np.testing.assert_array_equal(s2, [3, 4, 5])  # the run's step count goes on through episode 1
+    assert q2.dtype == np.float64 and s2.dtype == np.int64 and q2.shape == (3, 2)
+
+
+_BOT_XML = """
+<mujoco>
+  <visual><global offwidth="32" offheight="32"/></visual>
+  <worldbody>
+    <camera name="down" pos="0 0 2" xyaxes="1 0 0 0 1 0" fovy="90"/>
+    <geom type="plane" size="2 2 0.1" rgba="0 0 1 1"/>
+    <body name="bot" pos="0 0 0.1">
+      <joint type="slide" axis="1 0 0"/>
+      <geom type="cylinder" size="0.25 0.1" rgba="1 0 0 1"/>
+      <site name="s"/>
+    </body>
+  </worldbody>
+</mujoco>
+"""
+
+
+def test_scene_draws_a_cylinder_as_disc_ring_and_heading(needs_gl):
+    from sim.video import HIDDEN_GROUP, Scene
+    model = mujoco.MjModel.from_xml_string(_BOT_XML)
+    scene = Scene(model, 64, 48, "down", ["bot"])
+    assert (model.vis.global_.offwidth, model.vis.global_.offheight) == (64, 48)  # grown to the frame
+    assert list(model.geom_group) == [0, HIDDEN_GROUP] and list(model.site_group) == [HIDDEN_GROUP]
+    bg = scene.background()
+    assert bg.shape == (48, 64, 3) and not bg.flags.writeable and scene.background() is bg
+    assert not (bg[20:28, 28:36] == (255, 0, 0)).all(axis=2).any()  # the bot is not in the background
+    frame = scene.composite(np.array([0.0]))
+    # the top face is 1.8 m below the camera: 24 / 1.8 px/m, so r = 0.25 · 24 / 1.8 = 3.33 px about (32, 24)
+    assert tuple(frame[24, 30]) == (255, 0, 0)  # inside: 1.58 px from the centre
+    assert tuple(frame[24, 29]) == (153, 0, 0)  # the ring: 2.55 px out, within 1 px of the edge
+    assert tuple(frame[24, 34]) == (76, 0, 0)  # the heading line, along +x
+    assert tuple(frame[24, 26]) == tuple(bg[24, 26])  # outside: the background
+    moved = scene.composite(np.array([0.5]))  # 0.5 m along x: 6.67 px right
+    assert tuple(moved[24, 37]) == (255, 0, 0) and tuple(moved[24, 30]) == tuple(bg[24, 30])
+    scene.close()
+    assert scene._renderer is None
