@@ -114,7 +114,7 @@ TESTS = {
     "estimation/cart/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
     "estimation/maze/__init__.py": ["tests/test_init_mutants.py", "tests/test_light_imports.py", "tests/test_layering.py"],
     "testbed/config.py": ["tests/test_inputs.py", "tests/test_option_ranges.py", "tests/test_config_mutants.py"],
-    "testbed/sweep/__init__.py": ["tests/test_sweep.py"],
+    "testbed/sweep/__init__.py": ["tests/test_sweep.py", "tests/test_init_mutants.py"],
     "testbed/sweep/spec.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/grid.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/metrics.py": ["tests/test_sweep.py", "tests/test_sweep_summary_mutants.py"],
