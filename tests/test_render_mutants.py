@@ -533,3 +533,22 @@ def test_scene_draws_a_cylinder_as_disc_ring_and_heading(needs_gl):
     assert tuple(moved[24, 37]) == (255, 0, 0) and tuple(moved[24, 30]) == tuple(bg[24, 30])
     scene.close()
     assert scene._renderer is None
+
+
+def test_mp4_h264_in_yuv420p_at_its_frame_rate(tmp_path):
+    pytest.importorskip("imageio_ffmpeg")
+    import imageio.v2 as iio
+
+    from sim import video
+    path = tmp_path / "run.mp4"
+    with video.VideoWriter(path, 5) as w:
+        for v in (0, 128, 255):
+            w.write(np.full((16, 24, 3), v, np.uint8))
+    reader = iio.get_reader(path, format="FFMPEG")
+    meta = reader.get_meta_data()
+    assert meta["fps"] == 5 and meta["size"] == (24, 16) and meta["codec"] == "h264"
+    assert "yuv420p" in meta["pix_fmt"]
+    frames = [f for f in reader]
+    reader.close()
+    assert len(frames) == 3 and abs(int(frames[1].mean()) - 128) <= 2
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mp4"]
