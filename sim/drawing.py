@@ -91,7 +91,7 @@ def draw_polygon(frame: np.ndarray, pts: np.ndarray, color) -> None:
     sl, xs, ys = box
     sign = float(np.sign(_cross(pts[1] - pts[0], pts[2] - pts[0]))) or 1.0
     inside = np.ones((ys.shape[0], xs.shape[1]), dtype=bool)
-    for p, q in zip(pts, np.roll(pts, -1, axis=0)):
+    for p, q in zip(pts, np.roll(pts, -1, axis=0), strict=True):
         inside &= sign * ((q[0] - p[0]) * (ys - p[1]) - (q[1] - p[1]) * (xs - p[0])) >= 0
     frame[sl][inside] = color
 
@@ -125,13 +125,14 @@ def draw_points(frame: np.ndarray, uv: np.ndarray, colors: np.ndarray, size: int
     # every pixel of every square, point by point: (n, dy, dx) flattened
     x = (base[:, 0, None, None] + offs[None, None, :]).repeat(size, axis=1).ravel()
     y = (base[:, 1, None, None] + offs[None, :, None]).repeat(size, axis=2).ravel()
-    c = np.repeat(np.asarray(colors), size * size, axis=0)
+    who = np.repeat(np.arange(len(base)), size * size)
     ok = (x >= 0) & (x < w) & (y >= 0) & (y < h)
-    x, y, c = x[ok], y[ok], c[ok]
-    # numpy leaves the order of repeated writes open: keep each pixel's last one, so later points win
-    _, first_from_end = np.unique((y * w + x)[::-1], return_index=True)
-    last = len(x) - 1 - first_from_end
-    frame[y[last], x[last]] = c[last]
+    # numpy leaves the order of repeated writes in an assignment open, but ufunc.at applies every one:
+    # each pixel takes the latest point that covers it
+    top = np.full(h * w, -1, dtype=np.int64)
+    np.maximum.at(top, y[ok] * w + x[ok], who[ok])
+    hit = np.flatnonzero(top >= 0)
+    frame[hit // w, hit % w] = np.asarray(colors)[top[hit]]  # any frame, a view too
 
 
 def weight_colors(weights: np.ndarray) -> np.ndarray:
