@@ -67,8 +67,10 @@ def test_the_carts_exports_and_unknown_names():
     assert sorted(estimation.cart.__all__) == sorted(
         ["SCENARIOS", "CartProblem", "CartRun", "LinearCart", "Scenario", "cart_mass_damping", "get_scenario",
          "linear_cart"])
-    for name in estimation.cart.__all__:
-        assert getattr(estimation.cart, name) is not None
+    from estimation.cart import model
+    for name in estimation.cart.__all__:  # each the object of its own module, the model's lazily
+        home = scenarios if name in ("SCENARIOS", "Scenario", "get_scenario") else model
+        assert getattr(estimation.cart, name) is getattr(home, name)
     with pytest.raises(AttributeError, match=_exactly("module 'estimation.cart' has no attribute 'model_x'")):
         estimation.cart.model_x  # noqa: B018
     # a name of the model module that is not one of the exported five is refused too

@@ -55,14 +55,14 @@ def test_the_summary_opens_with_the_sweep_layout_of_its_groups(monkeypatch, tmp_
     import sim.recording
     import testbed.blueprints
 
-    calls, given = [], []
+    calls, made, given = [], [], []
     real_bp, real_rec = testbed.blueprints.blueprint, sim.recording.Recorder
     monkeypatch.setattr(testbed.blueprints, "blueprint", lambda kind, **kw: calls.append((kind, kw)) or
-                        real_bp(kind, **kw))
+                        made.append(real_bp(kind, **kw)) or made[-1])
     monkeypatch.setattr(sim.recording, "Recorder", lambda path, **kw: given.append(kw["blueprint"]) or
                         real_rec(path, **kw))
     log_summary(tmp_path / "s.rrd", SimpleNamespace(experiment="learn"), _groups()[:5], {})
-    assert calls == [("sweep", {"groups": 5})] and given[0] is not None
+    assert calls == [("sweep", {"groups": 5})] and len(given) == 1 and given[0] is made[0]  # opens with that layout
 
 
 def test_the_band_is_mean_and_95_percent_interval_over_the_shortest_curve(summary):
