@@ -100,8 +100,9 @@ def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = Non
     """Perseus on ``beliefs`` (default: :func:`belief_points` of ``n_beliefs``) until no belief's
     value rises by more than ``tol`` in a stage, or ``max_stages``; ``batch`` beliefs are backed
     up at a time. Each of ``rounds − 1`` further rounds adds up to ``n_beliefs`` beliefs that the
-    policy so far meets (ε = 0.2) and goes on from its vectors: the beliefs a first set missed
-    are those where that policy goes wrong (dithering between look-alike places, say)."""
+    policy so far meets (ε = 0.2) and goes on from its vectors, so that the set also holds the
+    beliefs that policy reaches (whether that helps depends on the problem: see the navigation
+    guide's measurements)."""
     if rounds < 1:
         raise ValueError(f"rounds must be >= 1, got {rounds}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
