@@ -305,16 +305,19 @@ class _ThreadPool(ThreadPoolExecutor):
         if fn is backends._ready:
             t = threading.current_thread()
             self.pings.append((t.name, t.daemon))
+            f = Future()
             if len(self.pings) > self.up:
-                f = Future()
                 self.starting.append(f)
-                return f
-        else:
-            self.handed.set()
+            else:
+                f.set_result(os.getpid())  # up the moment it is asked
+            return f
+        self.handed.set()
         return super().submit(fn, *args)
 
     def shutdown(self, wait=True, *, cancel_futures=False):
-        self.log.append(("shutdown", wait, cancel_futures))
+        # whether it waits for the workers; cancel_futures is not logged: the workers are ended
+        # first or have nothing queued, so nothing queued runs either way
+        self.log.append(("shutdown", bool(wait)))
         for f in self.starting:
             f.cancel()
         super().shutdown(wait=True, cancel_futures=cancel_futures)
@@ -349,13 +352,14 @@ def test_the_pool_takes_cells_once_one_worker_is_up_though_the_other_still_start
     assert sorted(r["cell"] for r in rows) == [j["id"] for j in jobs]
     assert any(r["thread"].startswith("pool") for r in rows), rows  # not every cell left to the driver
     # the second worker never came up: the pool is stopped (its workers ended), not waited for
-    assert pool.log == ["terminate", "terminate", ("shutdown", False, True)]
+    assert pool.log == ["terminate", "terminate", ("shutdown", False)]
 
 
 def test_the_workers_are_started_from_a_daemon_thread(thread_pool, monkeypatch):
-    # an exit while the forkserver still imports (Ctrl-C, an error) does not wait for it
+    # an exit while the forkserver still imports (Ctrl-C, an error) does not wait for it. Called
+    # from the main thread, as a sweep is: a thread started from a daemon thread is one already
     monkeypatch.setattr(backends, "run_cell", _pool_cell)
-    _in_thread(lambda: backends._execute_pool(_fake_jobs(3), 2, lambda row: None))
+    backends._execute_pool(_fake_jobs(3), 2, lambda row: None)
     [pool] = thread_pool.made
     assert pool.pings == [("sweep-pool-start", True)] * 2
 
@@ -366,7 +370,7 @@ def test_a_pool_whose_workers_are_up_is_shut_down_once_its_cells_are_done(thread
     _in_thread(lambda: backends._execute_pool(_fake_jobs(5), 2, rows.append))
     [pool] = thread_pool.made
     assert sorted(r["cell"] for r in rows) == [f"c{i}" for i in range(5)]
-    assert pool.log == [("shutdown", True, False)]
+    assert pool.log == [("shutdown", True)]
 
 
 def test_each_row_is_passed_on_when_its_cell_is_done_not_with_the_others(thread_pool, monkeypatch):
