@@ -117,6 +117,13 @@ def schedule_from_dict(d: dict) -> Schedule:
 _NO_VALUES = "q_row must hold at least one action value, got none"
 
 
+class DivergedError(ValueError):
+    """The action values are NaN: the value estimate diverged (too large a step size)."""
+
+
+_NAN = "the action values are NaN: the value estimate diverged (a smaller alpha keeps it finite)"
+
+
 def _allowed(n: int, mask) -> list[int]:
     out = list(range(n)) if mask is None else [i for i in range(n) if mask[i]]
     if not out:  # no distribution over no actions
@@ -131,13 +138,17 @@ def greedy_action(row: list[float], u: float, mask=None) -> int:
             best = max(row)
         except ValueError:
             raise ValueError("row must hold at least one action value, got none") from None
+        total = sum(row)  # NaN if any value is, or if +inf meets -inf: diverged either way
         ties = [i for i, v in enumerate(row) if v == best]
     else:
         allowed = [i for i, m in enumerate(mask) if m]
         if not allowed:
             raise ValueError("action_mask allows no action")
         best = max(row[i] for i in allowed)
+        total = sum(row[i] for i in allowed)  # a masked action's value is never read
         ties = [i for i in allowed if row[i] == best]
+    if total != total:  # max() skips a NaN that is not first, so the sum is checked
+        raise DivergedError(_NAN)
     return ties[int(u * len(ties))]  # a single best: int(u) = 0 for u in [0, 1)
 
 
@@ -232,7 +243,10 @@ class Softmax(Policy):
 
     def select(self, q_row, u: float, mask=None) -> int:
         p = self.probs(q_row, mask)
-        k = int(np.searchsorted(np.cumsum(p), u * p.sum(), side="right"))
+        total = p.sum()
+        if total != total:  # NaN: the CDF would pick action 0 whatever the values
+            raise DivergedError(_NAN)
+        k = int(np.searchsorted(np.cumsum(p), u * total, side="right"))
         return _clamp_allowed(k, p)
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .agents import TabularAgent
-from .policies import greedy_action
+from .policies import DivergedError, greedy_action
 
 
 @dataclass
@@ -129,20 +129,23 @@ def train(env: gym.Env, agent: TabularAgent, episodes: int, *, seed: int | None 
     for ep in range(episodes):
         agent.begin_episode()
         s, info = env.reset(seed=seed if ep == 0 else None)
-        a = agent.act(s, _mask(info))
         g, t = 0.0, 0
-        while True:
-            s2, r, terminated, truncated, info = env.step(a)
-            t += 1
-            if max_steps is not None and t >= max_steps:
-                truncated = True
-            mask = _mask(info)
-            a2 = None if terminated else agent.act(s2, mask)
-            agent.update(s, a, r, s2, a2, terminated, truncated, mask)
-            g += r
-            if terminated or truncated:
-                break
-            s, a = s2, a2
+        try:
+            a = agent.act(s, _mask(info))
+            while True:
+                s2, r, terminated, truncated, info = env.step(a)
+                t += 1
+                if max_steps is not None and t >= max_steps:
+                    truncated = True
+                mask = _mask(info)
+                a2 = None if terminated else agent.act(s2, mask)
+                agent.update(s, a, r, s2, a2, terminated, truncated, mask)
+                g += r
+                if terminated or truncated:
+                    break
+                s, a = s2, a2
+        except DivergedError as exc:
+            raise DivergedError(f"training episode {ep}, choosing the action of step {t + 1}: {exc}") from None
         agent.end_episode()
         total_steps += t
         returns[ep], lengths[ep], params[ep] = g, t, agent.policy.value

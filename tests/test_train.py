@@ -15,7 +15,8 @@ from fakes import Uniforms
 from gymnasium import spaces
 
 import gymnasium as gym
-from learning import EpsilonGreedy, Greedy, QLearning, evaluate, train, train_seeds
+from learning import EpsilonGreedy, Greedy, QLearning, Softmax, evaluate, train, train_seeds
+from learning.policies import DivergedError, greedy_action
 from learning.mc_eval import mc_evaluate, soft_shortest_path_policy
 from learning.train import EvalResult, check_discrete, default_success
 from sim.layouts import load_layout
@@ -118,6 +119,36 @@ def test_a_q_learner_on_the_script():
     res = train(env, agent, 2, seed=0)
     assert res.param.shape == (2,) and np.isnan(res.param).all()  # a greedy policy has no parameter
     assert agent.q[0].max() == pytest.approx(1.0 + 0.5 * 2.0) and agent.q[1].max() == 2.0
+
+
+def test_a_diverged_estimate_is_named_with_its_episode_and_step():
+    # Q-learning, α = 1, γ = 0.5, greedy. Episode 1: Q(0, a) ← inf, then Q(1, a') ← −inf + 0.5 · inf
+    # = NaN; its last step is terminal, so no action is chosen at state 1. Episode 2 starts at
+    # state 0, whose Q(0, a) ← 0 − inf + inf = NaN at the end of episode 1: no action has a value
+    # to choose by, and the error says where training was, not "list index out of range"
+    env = Scripted([[(1, 1.0, False, False, {}), (0, 0.0, True, False, {})],
+                    [(1, math.inf, False, False, {}), (0, -math.inf, False, False, {}), (1, 0.0, True, False, {})]])
+    agent = QLearning(4, 2, alpha=1.0, gamma=0.5, policy=Greedy(), seed=0)
+    with np.errstate(invalid="ignore"), pytest.raises(
+            DivergedError, match=r"^training episode 2, choosing the action of step 1: the action values are NaN: "
+                                 r"the value estimate diverged \(a smaller alpha keeps it finite\)$"):
+        train(env, agent, 3)
+    assert np.isnan(agent.q[0]).any() and np.isnan(agent.q[1]).any()
+    # and mid-episode: at state 1 of episode 1 after a NaN was put there
+    agent = QLearning(4, 2, alpha=1.0, gamma=0.5, policy=Greedy(), seed=0)
+    agent.q[1, 1] = math.nan
+    with pytest.raises(DivergedError, match=r"^training episode 0, choosing the action of step 2: "):
+        train(Scripted([[(1, 1.0, False, False, {}), (0, 0.0, True, False, {})]]), agent, 1)
+
+
+def test_nan_action_values_are_refused_by_greedy_and_softmax_choices():
+    for row, mask in (([math.nan, math.nan], None), ([1.0, math.nan], None), ([math.nan, 2.0], np.array([1, 0]))):
+        with pytest.raises(DivergedError, match="the action values are NaN"):
+            greedy_action(row, 0.5, mask)
+    assert greedy_action([math.nan, 2.0], 0.5, np.array([0, 1])) == 1  # the NaN is masked out: no error
+    with pytest.raises(DivergedError, match="the action values are NaN"):
+        Softmax(1.0).select([0.0, math.nan], 0.5)
+    assert issubclass(DivergedError, ValueError)
 
 
 def test_zero_episodes_and_the_refusals():
