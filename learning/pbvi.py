@@ -12,12 +12,15 @@ improved; each stage's value never falls at any belief of the set. Starting from
 lower bound min R / (1 − γ), every vector is the value of a policy, so V(b) never exceeds
 the true optimum, nor the MDP's V(b) = Σ_s b(s) V_MDP(s).
 
-Random actions can miss the beliefs that a good policy meets. With ``rounds`` > 1 the set
-grows by the beliefs met by the policy found so far (PBVI's belief expansion by simulation),
-and Perseus goes on from its vectors, so no value of the set ever falls.
+Random actions can miss the beliefs that a good policy meets. With ``corners`` the set holds
+the point mass of every non-terminal state (the beliefs of a robot that knows where it is), so
+that wherever the robot ends up once localised a vector was backed up there, and the rest of
+the set is reached beliefs. With ``rounds`` > 1 the set grows by the beliefs met by the policy
+found so far (PBVI's belief expansion by simulation), and Perseus goes on from its vectors,
+so no value of the set ever falls.
 
     from learning.pbvi import pbvi
-    alphas = pbvi(model, n_beliefs=500, rounds=2, seed=0)
+    alphas = pbvi(model, n_beliefs=500, corners=True, seed=0)
     alphas.value(model.start), alphas.action(b)
 """
 
@@ -94,19 +97,31 @@ def belief_points(model: POMDP, n: int, *, seed: int | np.random.Generator | Non
     return np.array(out).reshape(len(out), S)
 
 
-def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = None, rounds: int = 1,
-         max_stages: int = 1000, tol: float = 1e-6, batch: int = 8,
+def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = None, corners: bool = False,
+         rounds: int = 1, max_stages: int = 1000, tol: float = 1e-6, batch: int = 8,
          seed: int | np.random.Generator | None = None) -> AlphaVectors:
-    """Perseus on ``beliefs`` (default: :func:`belief_points` of ``n_beliefs``) until no belief's
-    value rises by more than ``tol`` in a stage, or ``max_stages``; ``batch`` beliefs are backed
-    up at a time. Each of ``rounds − 1`` further rounds adds up to ``n_beliefs`` beliefs that the
-    policy so far meets (ε = 0.2) and goes on from its vectors, so that the set also holds the
-    beliefs that policy reaches (whether that helps depends on the problem: see the navigation
-    guide's measurements)."""
+    """Perseus on ``beliefs`` (default: :func:`belief_points` of ``n_beliefs``; with ``corners``,
+    the point masses of the non-terminal states and as many reached beliefs as make
+    ``n_beliefs``) until no belief's value rises by more than ``tol`` in a stage, or
+    ``max_stages``; ``batch`` beliefs are backed up at a time. Each of ``rounds − 1`` further
+    rounds adds up to ``n_beliefs`` beliefs that the policy so far meets (ε = 0.2) and goes on
+    from its vectors, so that the set also holds the beliefs that policy reaches (whether that
+    helps depends on the problem: see the navigation guide's measurements)."""
     if rounds < 1:
         raise ValueError(f"rounds must be >= 1, got {rounds}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
-    B = belief_points(model, n_beliefs, seed=rng) if beliefs is None else np.asarray(beliefs, dtype=np.float64)
+    if beliefs is not None:
+        if corners:
+            raise ValueError("give beliefs or corners=True, not both: the corners are part of the set pbvi builds")
+        B = np.asarray(beliefs, dtype=np.float64)
+    elif corners:
+        C = np.eye(model.n_states)[~model.terminal]
+        if n_beliefs <= len(C):
+            raise ValueError(f"n_beliefs must be > {len(C)} with corners=True (the point masses of the "
+                             f"{len(C)} non-terminal states, and at least one reached belief), got {n_beliefs}")
+        B = np.vstack([belief_points(model, n_beliefs - len(C), seed=rng, known=C), C])
+    else:
+        B = belief_points(model, n_beliefs, seed=rng)
     if B.ndim != 2 or B.shape[1] != model.n_states or len(B) < 1:
         raise ValueError(f"beliefs must be (n, S) = (n, {model.n_states}) with n >= 1, got shape {B.shape}")
     g = model.gamma

@@ -205,7 +205,8 @@ def _run_navigate(args) -> int:
           f"at most {cfg.max_steps} moves, discount {cfg.gamma}\n")
     print(navigate.markdown_table(rows))
     if "pbvi" in result.build_seconds:
-        print(f"\npbvi: {cfg.pbvi_beliefs} belief points a round, {cfg.pbvi_rounds} round(s), "
+        print(f"\npbvi: {cfg.pbvi_beliefs} belief points a round"
+              f"{' (a point mass on each cell among them)' if cfg.pbvi_corners else ''}, {cfg.pbvi_rounds} round(s), "
               f"solved in {result.build_seconds['pbvi']:.1f} s")
     print(f"\ntable {rrd.with_suffix('.csv')} and {rrd.with_suffix('.json').name}\nrecording {rrd}")
     print(open_hint([rrd]))
@@ -240,6 +241,8 @@ def _setup_pomdp(p: argparse.ArgumentParser) -> None:
     p.add_argument("--horizon", type=int, default=None, help="steps per simulated episode (default: until the "
                    "discount has fallen below 0.001)")
     p.add_argument("--beliefs", type=int, default=500, help="pbvi: belief points (default: 500)")
+    p.add_argument("--corners", action="store_true", help="pbvi: the belief points include the point mass of "
+                   "every non-terminal state (--beliefs counts them)")
     p.add_argument("--rounds", type=int, default=1, help="pbvi: rounds of belief points; each after the first adds "
                    "--beliefs more, those that the policy so far meets (default: 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of the belief points and the simulation (default: 0)")
@@ -274,7 +277,11 @@ def _run_pomdp(args) -> int:
         policy, value = QMDP(Q), float(np.max(model.start @ Q))
         detail = "the MDP's values on the start belief: an upper bound"
     else:
-        alphas = pbvi(model, n_beliefs=args.beliefs, rounds=args.rounds, seed=args.seed)
+        corners = int((~model.terminal).sum())
+        if args.corners and args.beliefs <= corners:
+            raise CliError(f"--beliefs = {args.beliefs}: must be > {corners} with --corners (a point mass for each "
+                           f"of the {corners} non-terminal states, and at least one reached belief)", 2)
+        alphas = pbvi(model, n_beliefs=args.beliefs, corners=args.corners, rounds=args.rounds, seed=args.seed)
         policy, value = AlphaPolicy(alphas, model.n_actions), alphas.value(model.start)
         detail = f"{len(alphas.vectors)} alpha vectors, {alphas.stages} stages" + \
             ("" if alphas.converged else " (stopped before converging)")

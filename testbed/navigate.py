@@ -66,6 +66,9 @@ class NavigateConfig:
     threshold: float = option(0.5, "dual: the normalised belief entropy at and above which it moves to learn "
                               "where it is", low=0.0, high=1.0)
     pbvi_beliefs: int = option(500, "pbvi: belief points (a round)", low=1, high=10_000)
+    pbvi_corners: bool = option(True, "pbvi: the belief points include the point mass of every cell, so that the "
+                                "robot has backed-up values wherever it ends up once it knows where it is "
+                                "(--pbvi-beliefs counts them)")
     pbvi_rounds: int = option(1, "pbvi: rounds of belief points; each after the first adds as many again, "
                               "beliefs that the policy so far meets, and solves on from its vectors", low=1,
                               high=20)
@@ -95,6 +98,11 @@ class NavigateConfig:
         if "pbvi" in self.policies and lay.n_free > MAX_PBVI_CELLS:
             raise ConfigError(f"--layout {self.layout}: {lay.n_free} free cells; pbvi is for mazes of at most "
                               f"{MAX_PBVI_CELLS} (leave it out of --policies)")
+        corners = lay.n_free - len(lay.goals)  # the goal is terminal: no point mass there
+        if "pbvi" in self.policies and self.pbvi_corners and self.pbvi_beliefs <= corners:
+            raise ConfigError(f"--pbvi-beliefs = {self.pbvi_beliefs}: must be > {corners} on {self.layout} with "
+                              f"--pbvi-corners (a point mass for each of its {corners} cells off the goal, and at "
+                              "least one reached belief), or give --no-pbvi-corners")
         if not lay.goals:
             raise ConfigError(f"--layout {self.layout}: no goal cell to navigate to")
 
@@ -172,8 +180,8 @@ def make_policies(cfg: NavigateConfig, world: World) -> tuple[dict, dict]:
         elif name == "dual":
             out[name] = Dual(world.model, world.Q, threshold=cfg.threshold, moves=(1, 2, 3, 4))
         elif name == "pbvi":
-            alphas = pbvi(world.model, n_beliefs=cfg.pbvi_beliefs, rounds=cfg.pbvi_rounds, tol=cfg.pbvi_tol,
-                          seed=cfg.seed)
+            alphas = pbvi(world.model, n_beliefs=cfg.pbvi_beliefs, corners=cfg.pbvi_corners,
+                          rounds=cfg.pbvi_rounds, tol=cfg.pbvi_tol, seed=cfg.seed)
             out[name] = AlphaPolicy(alphas, world.model.n_actions)
         else:  # learned:FILE, checked against this maze
             path = name[len("learned:"):]

@@ -107,6 +107,9 @@ def test_a_learned_agent_runs_on_the_most_likely_cell(tmp_path, cli):
     (["--policies", "qmdp,qmdp"], "lists qmdp twice"),
     (["--belief", "ukf"], "must be one of hmm, mcl"),
     (["--layout", "random:15x15:1", "--policies", "pbvi"], "pbvi is for mazes of at most 400"),
+    (["--layout", "labyrinth", "--policies", "pbvi", "--pbvi-beliefs", "49"],
+     "--pbvi-beliefs = 49: must be > 49 on labyrinth with --pbvi-corners (a point mass for each of its 49 cells "
+     "off the goal, and at least one reached belief), or give --no-pbvi-corners"),
 ])
 def test_bad_navigate_input_is_one_line_and_writes_nothing(tmp_path, cli, args, message):
     out = tmp_path / "o"
@@ -146,6 +149,13 @@ def test_the_pomdp_commands_rounds_of_belief_points(tmp_path, cli):
     res = cli("pomdp", tiger, "--beliefs", "2", "--rounds", "3", "--simulate", "50", "--json", tmp_path / "t.json")
     assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "t.json").read_text())["value"] == pytest.approx(19.3714, rel=0.001)
+    res = cli("pomdp", tiger, "--corners", "--beliefs", "2")
+    assert res.returncode == 2 and res.stderr.strip().splitlines() == [
+        "testbed pomdp: error: --beliefs = 2: must be > 2 with --corners (a point mass for each of the 2 "
+        "non-terminal states, and at least one reached belief)"]
+    res = cli("pomdp", tiger, "--corners", "--beliefs", "40", "--simulate", "50", "--json", tmp_path / "c.json")
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "c.json").read_text())["value"] == pytest.approx(19.3714, rel=0.001)
     res = cli("pomdp", tiger, "--rounds", "0")
     assert res.returncode == 2 and res.stderr.strip().splitlines() == ["testbed pomdp: error: --rounds = 0: must be >= 1"]
 

@@ -361,3 +361,42 @@ def test_pbvi_with_rounds_is_reproducible_by_seed():
     g = np.random.default_rng(4)
     c = pbvi(m, n_beliefs=3, rounds=3, seed=g)
     assert np.array_equal(c.vectors, a.vectors)  # a Generator is used as it is
+
+
+def test_corners_give_every_known_cell_the_mdps_value():
+    # with no slip a robot that knows its cell knows it ever after, so the POMDP's value of that
+    # point mass is the MDP's V(s). 12 reached beliefs leave two cells of this maze unbacked (3.95
+    # and 2.70 short); with corners every one is at V(s), and the start belief gains too
+    m = maze_pomdp("S..#\n.#..\n...G\n", slip=0.0, flip=0.1, gamma=0.9)
+    V = mdp_q(m).max(axis=1)
+    known = np.eye(m.n_states)[~m.terminal]
+    plain = pbvi(m, n_beliefs=12, seed=0, tol=1e-9)
+    full = pbvi(m, n_beliefs=12, corners=True, seed=0, tol=1e-9)
+    short = V[~m.terminal] - np.array([plain.value(b) for b in known])
+    assert np.sort(short)[-2:] == pytest.approx([2.7038, 3.9454], abs=1e-4) and np.sum(short > 1e-6) == 2
+    assert np.array([full.value(b) for b in known]) == pytest.approx(V[~m.terminal], abs=1e-6)
+    assert full.value(m.start) > plain.value(m.start) + 0.2
+
+
+def test_corners_are_the_non_terminal_point_masses_and_the_rest_reached(monkeypatch):
+    import learning.pbvi as mod
+    seen = {}
+    perseus = mod._perseus
+
+    def traced(B, V, acts, model, rng, **kw):
+        seen["B"] = B.copy()
+        return perseus(B, V, acts, model, rng, **kw)
+
+    monkeypatch.setattr(mod, "_perseus", traced)
+    m = maze_pomdp("S.\n.G\n", slip=0.2, flip=0.1)  # 4 cells, the goal (index 3) terminal
+    pbvi(m, n_beliefs=7, corners=True, seed=5)
+    reached = belief_points(m, 4, seed=5, known=np.eye(4)[:3])
+    assert seen["B"].shape == (7, 4)
+    assert np.array_equal(seen["B"][:4], reached) and np.array_equal(seen["B"][4:], np.eye(4)[:3])
+    with pytest.raises(ValueError, match=_msg("n_beliefs must be > 3 with corners=True (the point masses of the 3 "
+                                              "non-terminal states, and at least one reached belief), got 3")):
+        pbvi(m, n_beliefs=3, corners=True)
+    pbvi(m, n_beliefs=4, corners=True, max_stages=1)  # one reached belief is enough
+    with pytest.raises(ValueError, match=_msg("give beliefs or corners=True, not both: the corners are part of "
+                                              "the set pbvi builds")):
+        pbvi(m, beliefs=np.eye(4), corners=True)
