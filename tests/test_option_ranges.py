@@ -26,7 +26,7 @@ SMALL = {
                                   particles="50", min_particles=10, max_particles=200, record_seeds=1),
     identify.IdentifyConfig: dict(steps=10, samples=10, burn_in=2),
     navigate.NavigateConfig: dict(layout="grid3x3", seeds=1, max_steps=3, policies=["qmdp", "dual", "pbvi"],
-                                  pbvi_beliefs=5, pbvi_tol=0.5),
+                                  pbvi_beliefs=9, pbvi_tol=0.5),
 }
 #: fields whose ends need a companion setting to be valid at all (checked across fields)
 COMPANION = {
@@ -40,6 +40,7 @@ COMPANION = {
                                                .metadata["high"]),
     ("LocalizeConfig", "kld_epsilon", "low"): dict(particles="kld"),
     ("LocalizeConfig", "kld_quantile", "low"): dict(particles="kld"),
+    ("NavigateConfig", "pbvi_beliefs", "low"): dict(pbvi_corners=False),  # 1 point: no room for grid3x3's 7 corners
     ("LearnConfig", "omega", "low"): dict(algorithm=["q-learning"]),
     ("LearnConfig", "alpha", "high"): dict(env="MountainCar-v0", features="tiles:4x4", tilings=64,
                                            algorithm=["sarsa"], time_limit=50),
@@ -100,6 +101,15 @@ def _cut_after(seconds: float):
 
 RUN = {learn.LearnConfig: learn.run, estimate.EstimateConfig: estimate.run, localize.LocalizeConfig: localize.run,
        identify.IdentifyConfig: identify.run, navigate.NavigateConfig: navigate.run}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _warm(tmp_path_factory):
+    """One uncut small run of each experiment first: the cuts below fire after 1 s, and on a loaded
+    machine one that lands inside a first import (or numba's first compile, which imports its
+    typing modules then) leaves that module half-initialised for every later test of the worker."""
+    for cls, run in RUN.items():
+        run(from_dict(cls, dict(SMALL[cls]), "cfg"), out=tmp_path_factory.mktemp("warm"), stem="w")
 
 
 CASES = [(cls, f, kind, side, value, taken) for cls, f, kind in _numeric_fields() for side, value, taken in _ends(f, kind)]
