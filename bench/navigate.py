@@ -109,13 +109,16 @@ def cost() -> str:
     for b in beliefs[:300]:
         expected_entropy(m, b)
     entropy_ms = 1e3 * (time.perf_counter() - t0) / 300
-    t0 = time.perf_counter()
-    alphas = pbvi(m, n_beliefs=500, seed=0, tol=1e-3)
-    solve = time.perf_counter() - t0
+    solves = []
+    for corners in (False, True):  # reached beliefs only; with a point mass on each cell (navigate's default)
+        t0 = time.perf_counter()
+        alphas = pbvi(m, n_beliefs=500, corners=corners, seed=0, tol=1e-3)
+        solves.append(f"{time.perf_counter() - t0:.1f} s ({len(alphas.vectors)} vectors, {alphas.stages} stages, "
+                      f"converged {alphas.converged})")
     return (f"### cost on random:7x7:1 ({m.n_states} cells, 5 actions, 16 observations)\n\n"
             f"- a QMDP decision: {qmdp_us:.1f} µs\n- an information-gain move (the dual lost): {info_ms:.3f} ms "
-            f"(the expected entropies alone {entropy_ms:.3f} ms)\n- PBVI with 500 belief points: {solve:.1f} s "
-            f"({len(alphas.vectors)} vectors, {alphas.stages} stages, converged {alphas.converged})")
+            f"(the expected entropies alone {entropy_ms:.3f} ms)\n- PBVI with 500 belief points: {solves[0]}; "
+            f"with the {int((~m.terminal).sum())} cells' point masses among them: {solves[1]}")
 
 
 def main() -> None:
