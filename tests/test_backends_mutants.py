@@ -130,6 +130,24 @@ def test_nothing_to_run_starts_no_pool_and_no_cluster(sweep_dir, backends_seen, 
     assert backends_seen == []
 
 
+def test_ctrl_c_says_how_many_cells_are_kept_and_how_to_go_on(sweep_dir, backends_seen, monkeypatch):
+    spec, out, todo = sweep_dir
+    backends.execute(spec, out, todo[:1], backend="serial", workers=1, ray_address=None, record="none", progress=False)
+
+    def pool(jobs, workers, done):  # one row, then Ctrl-C
+        done(_row(jobs[0]))
+        raise KeyboardInterrupt
+    monkeypatch.setattr(backends, "_execute_pool", pool)
+    with pytest.raises(backends.SweepInterrupted) as err:
+        backends.execute(spec, out, todo[1:], backend="process", workers=2, ray_address=None, record="none",
+                         progress=False)
+    # the rows of this run and of the earlier one: all that the same command will not run again
+    assert str(err.value) == (f"interrupted: 2 of the sweep's cells are kept in {out}; "
+                              "run the same command again to run the rest")
+    assert isinstance(err.value, KeyboardInterrupt) and err.value.__suppress_context__ and err.value.__cause__ is None
+    assert len(sweep.load_rows(out)) == 2
+
+
 class _Bar(tqdm_module.tqdm):
     made: list = []
 
@@ -150,6 +168,18 @@ def test_the_bars_rate_follows_the_recent_cells(sweep_dir, backends_seen, monkey
     assert kw["smoothing"] == 0.1 and bar.total == len(todo) and kw["unit"] == "cell" and kw["disable"] is (not progress)
     if progress:
         assert bar.smoothing == 0.1 and bar.unit == "cell" and bar.n == len(todo)
+
+
+def test_the_bar_counts_the_failed_cells(sweep_dir, backends_seen, monkeypatch):
+    spec, out, todo = sweep_dir
+    _Bar.made = []
+    monkeypatch.setattr(tqdm_module, "tqdm", _Bar)
+    status = iter(["ok", "failed", "ok"])
+    monkeypatch.setattr(backends, "run_cell", lambda job: {"cell": job["id"], "status": next(status)})
+    postfixes = []
+    backends.execute(spec, out, todo, backend="serial", workers=1, ray_address=None, record="none", progress=True,
+                     on_row=lambda row: postfixes.append(_Bar.made[0][0].postfix))
+    assert postfixes == ["failed=0", "failed=1", "failed=1"]
 
 
 # --- the Ray backend, against a stand-in Ray ------------------------------------------------------
