@@ -403,6 +403,17 @@ def test_a_pool_whose_workers_are_up_is_shut_down_once_its_cells_are_done(thread
     assert pool.log == [("shutdown", True)]
 
 
+def test_a_sweep_smaller_than_the_pools_room_hands_over_without_an_error(thread_pool, monkeypatch):
+    # 3 cells, room for 4 in flight on 2 workers: the hand-over gives the pool all 3 and stops; an
+    # exception in its thread would print a traceback over the bar, though every row came
+    errors = []
+    monkeypatch.setattr(threading, "excepthook", lambda args: errors.append((args.thread.name, args.exc_type)))
+    monkeypatch.setattr(backends, "run_cell", _pool_cell)
+    rows = []
+    _in_thread(lambda: backends._execute_pool(_fake_jobs(3), 2, rows.append))
+    assert sorted(r["cell"] for r in rows) == ["c0", "c1", "c2"] and errors == []
+
+
 def test_each_row_is_passed_on_when_its_cell_is_done_not_with_the_others(thread_pool, monkeypatch):
     # the pool's first cell takes until the driver has passed on a row of another worker's cell:
     # rows come one by one as cells end, not once every cell in flight has
