@@ -97,30 +97,59 @@ def lambda_table(pool, runs: int) -> str:
             "(95% CI)\n\n" + "\n".join(lines))
 
 
+#: the rows of the Cart-v0 table: (label, weights, key); a key is ``bins:E,V,ERR,VEL@ALPHA`` (the
+#: cart discretiser's error and velocity bins over ±ERR m and ±VEL m/s) or ``tiles:AxB/N[/H]@ALPHA``
+#: (N tilings, hashed into H indices a force level when given). The first row is the baseline the
+#: paired differences are taken against.
+CART_KINDS = (
+    ("binning 9 × 9 over ±1 m, ±3 m/s (the cart discretiser), α = 0.2", 81 * 5, "bins:9,9,1,3@0.2"),
+    ("binning 9 × 9, α = 0.3", 81 * 5, "bins:9,9,1,3@0.3"),
+    ("binning 9 × 9 over ±1 m, ±1.5 m/s, α = 0.2", 81 * 5, "bins:9,9,1,1.5@0.2"),
+    ("tiles 3 × 3, 4 tilings, α = 0.3", 4 * 16 * 5, "tiles:3x3/4@0.3"),
+    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.3", 81 * 5, "tiles:4x4/8/81@0.3"),
+)
+
+
 def cart_run(args) -> float:
     """Final return (mean of the last 10% of episodes) of one seed: binning or tiles on Cart-v0."""
-    from testbed import learn
-    kind, seed, episodes = args
-    cfg = learn.LearnConfig(env="testbed/Cart-v0", episodes=episodes, decay_episodes=episodes * 2 // 3,
-                            eval_episodes=1, seed=seed, algorithm=["sarsa"], alpha=0.2, gamma=0.95)
-    if kind.startswith("tiles"):
-        spec, tilings = kind.split("/")
-        cfg = learn.LearnConfig(**{**cfg.__dict__, "features": spec, "tilings": int(tilings), "alpha": 0.3})
-    env, agent = learn.build(cfg, "sarsa")
+    import dataclasses
+    import warnings
+
+    import sim.discretize as D
     from learning import train
-    r = train(env, agent, episodes, seed=seed, max_steps=200).returns
+    from testbed import learn
+    key, seed, episodes = args
+    spec, alpha = key.split("@")
+    cfg = learn.LearnConfig(env="testbed/Cart-v0", episodes=episodes, decay_episodes=episodes * 2 // 3,
+                            eval_episodes=1, seed=seed, algorithm=["sarsa"], alpha=float(alpha), gamma=0.95)
+    if spec.startswith("tiles"):
+        feats, tilings, *hashed = spec.split("/")
+        cfg = dataclasses.replace(cfg, features=feats, tilings=int(tilings),
+                                  hash_size=int(hashed[0]) if hashed else None)
+        with warnings.catch_warnings():  # the hash table fills by design; its collisions are counted
+            warnings.simplefilter("ignore")
+            env, agent = learn.build(cfg, "sarsa")
+            r = train(env, agent, episodes, seed=seed, max_steps=200).returns
+    else:
+        e, v, er, vr = spec[len("bins:"):].split(",")
+        shape = dict(error_bins=int(e), velocity_bins=int(v), error_range=float(er), velocity_range=float(vr))
+        plain = D.cart_discretizer
+        D.cart_discretizer = lambda env: plain(env, **shape)  # learn's auto discretiser, reshaped
+        try:
+            env, agent = learn.build(cfg, "sarsa")
+        finally:
+            D.cart_discretizer = plain
+        r = train(env, agent, episodes, seed=seed, max_steps=200).returns
     return float(r[-max(1, episodes // 10):].mean())
 
 
 def cart_table(pool, seeds: int, episodes: int) -> str:
-    """Each kind on the same seeds (common random numbers), so the difference to the binning is
+    """Each kind on the same seeds (common random numbers), so the difference to the first row is
     also given per seed, with its own 95% CI: the paired comparison the target asks about."""
-    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) | minus binning, paired (95% CI) |",
+    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) | minus the first row, paired (95% CI) |",
             "|---|---:|---:|---:|"]
     base = None
-    for kind, weights in (("binning 9 x 9 (the cart discretiser)", 81 * 5), ("tiles:2x2/8", 8 * 9 * 5),
-                          ("tiles:3x3/4", 4 * 16 * 5), ("tiles:5x5/2", 2 * 36 * 5)):
-        key = "bins" if kind.startswith("binning") else kind
+    for label, weights, key in CART_KINDS:
         vals = np.array(list(pool.map(cart_run, [(key, s, episodes) for s in range(seeds)])))
         ci = 1.96 * vals.std(ddof=1) / math.sqrt(seeds)
         if base is None:
@@ -128,7 +157,7 @@ def cart_table(pool, seeds: int, episodes: int) -> str:
         else:
             d = vals - base
             paired = f"{d.mean():+.2f} ± {1.96 * d.std(ddof=1) / math.sqrt(seeds):.2f}"
-        rows.append(f"| {kind} | {weights} | {vals.mean():.2f} ± {ci:.2f} | {paired} |")
+        rows.append(f"| {label} | {weights} | {vals.mean():.2f} ± {ci:.2f} | {paired} |")
     return f"### Cart-v0, SARSA, {seeds} seeds of {episodes} episodes of 200 steps\n\n" + "\n".join(rows)
 
 
@@ -161,7 +190,7 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=100)
     p.add_argument("--lambda-runs", type=int, default=30)
     p.add_argument("--cart-seeds", type=int, default=20)
-    p.add_argument("--cart-episodes", type=int, default=300)
+    p.add_argument("--cart-episodes", type=int, default=1000)
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--only", default="cost,sarsa,cart,lambda")
     p.add_argument("--figure", help="sarsa: also draw the mean curves (and SARSA(λ = 0.92)'s) to this PNG")
