@@ -16,6 +16,7 @@ import threading
 import types
 from concurrent.futures import Future, ThreadPoolExecutor
 from multiprocessing import forkserver
+from typing import ClassVar
 
 import pytest
 import tqdm as tqdm_module
@@ -149,7 +150,7 @@ def test_ctrl_c_says_how_many_cells_are_kept_and_how_to_go_on(sweep_dir, backend
 
 
 class _Bar(tqdm_module.tqdm):
-    made: list = []
+    made: ClassVar[list] = []
 
     def __init__(self, *args, **kw):
         super().__init__(*args, **kw)
@@ -321,7 +322,7 @@ class _ThreadPool(ThreadPoolExecutor):
     first tasks (backends._ready), the first ``up`` answer at once and the others never (until
     the pool is shut down): a worker that is still starting."""
     up = 2
-    made: list = []
+    made: ClassVar[list] = []
 
     def __init__(self, max_workers, mp_context=None, initializer=None, initargs=()):
         super().__init__(max_workers=max_workers, thread_name_prefix="pool")
