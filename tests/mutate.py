@@ -122,7 +122,7 @@ TESTS = {
     "testbed/sweep/store.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/aggregate.py": ["tests/test_sweep.py", "tests/test_sweep_mutants.py"],
     "testbed/sweep/summary.py": ["tests/test_sweep.py", "tests/test_sweep_summary_mutants.py"],
-    "testbed/sweep/backends.py": ["tests/test_sweep.py", "tests/test_sweep_backends.py"],
+    "testbed/sweep/backends.py": ["tests/test_sweep.py", "tests/test_sweep_backends.py", "tests/test_backends_mutants.py"],
     "testbed/interrupt.py": ["tests/test_interrupt.py", "tests/test_interrupt_unit.py",
                             "tests/test_cli.py::test_interrupted_learn_keeps_recording_and_agent"],
     "testbed/record_video.py": ["tests/test_record_video.py", "tests/test_video.py"],
