@@ -400,3 +400,22 @@ def test_corners_are_the_non_terminal_point_masses_and_the_rest_reached(monkeypa
     with pytest.raises(ValueError, match=_msg("give beliefs or corners=True, not both: the corners are part of "
                                               "the set pbvi builds")):
         pbvi(m, beliefs=np.eye(4), corners=True)
+
+
+def test_corners_are_not_backed_up_twice_when_the_walk_meets_them(monkeypatch):
+    # no slip and no misreading: after its first reading the robot on this 2 × 2 maze knows its cell,
+    # so every belief its walks meet beyond the start is a corner. The set is the start and the 3
+    # corners, each once: a corner met again would only cost a backup a stage
+    import learning.pbvi as mod
+    seen = {}
+    perseus = mod._perseus
+
+    def traced(B, V, acts, model, rng, **kw):
+        seen["B"] = B.copy()
+        return perseus(B, V, acts, model, rng, **kw)
+
+    monkeypatch.setattr(mod, "_perseus", traced)
+    m = maze_pomdp("S.\n.G\n", slip=0.0, flip=0.0)
+    assert len(belief_points(m, 5, seed=0)) == 4  # the start and the 3 point masses are all it meets
+    pbvi(m, n_beliefs=8, corners=True, seed=0)
+    assert np.array_equal(seen["B"], np.vstack([m.start, np.eye(4)[:3]]))
