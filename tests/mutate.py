@@ -59,7 +59,8 @@ TESTS = {
     "sim/recording/scene.py": ["tests/test_recording.py", "tests/test_recording_mutants.py"],
     "sim/recording/provenance.py": ["tests/test_diff.py", "tests/test_recording.py", "tests/test_cli.py"],
     "learning/agents.py": ["tests/test_learning.py", "tests/test_inputs.py", "tests/test_agents.py"],
-    "learning/policies.py": ["tests/test_learning.py", "tests/test_policies.py"],
+    "learning/policies.py": ["tests/test_learning.py", "tests/test_policies.py",
+                             "tests/test_train.py::test_nan_action_values_are_refused_by_greedy_and_softmax_choices"],
     "learning/traces.py": ["tests/test_traces.py"],
     # not test_train.py's progress-bar test: it draws with tqdm's class-wide lock, and mutmut's workers, forked
     # from the process that ran it, hung on the mutants of the bar's line (test_train_mutants.py draws one safely)
@@ -68,7 +69,8 @@ TESTS = {
             "train_passes_the_agent_each_step_by_hand", "max_steps_cuts_an_episode_as_truncation",
             "a_q_learner_on_the_script", "zero_episodes_and_the_refusals",
             "evaluate_breaks_ties_with_its_own_seed_and_honours_the_mask", "evaluate_statistics_by_hand",
-            "evaluate_max_steps_and_a_custom_success", "train_seeds_band_by_hand")],
+            "evaluate_max_steps_and_a_custom_success", "train_seeds_band_by_hand",
+            "a_diverged_estimate_is_named_with_its_episode_and_step")],
     "learning/planning.py": ["tests/test_learning.py", "tests/test_hmm.py", "tests/test_mcmc.py", "tests/test_empty_inputs.py",
                              "tests/test_pomdp.py"],
     "learning/mc_eval.py": ["tests/test_mc_eval.py", "tests/test_learning.py", "tests/test_mcmc.py", "tests/test_train.py"],
