@@ -378,7 +378,8 @@ def test_corners_give_every_known_cell_the_mdps_value():
     assert full.value(m.start) > plain.value(m.start) + 0.2
 
 
-def test_corners_are_the_non_terminal_point_masses_and_the_rest_reached(monkeypatch):
+def _trace_perseus(monkeypatch) -> dict:
+    """``seen["B"]``: the belief set pbvi hands to Perseus."""
     import learning.pbvi as mod
     seen = {}
     perseus = mod._perseus
@@ -388,6 +389,11 @@ def test_corners_are_the_non_terminal_point_masses_and_the_rest_reached(monkeypa
         return perseus(B, V, acts, model, rng, **kw)
 
     monkeypatch.setattr(mod, "_perseus", traced)
+    return seen
+
+
+def test_corners_are_the_non_terminal_point_masses_and_the_rest_reached(monkeypatch):
+    seen = _trace_perseus(monkeypatch)
     m = maze_pomdp("S.\n.G\n", slip=0.2, flip=0.1)  # 4 cells, the goal (index 3) terminal
     pbvi(m, n_beliefs=7, corners=True, seed=5)
     reached = belief_points(m, 4, seed=5, known=np.eye(4)[:3])
@@ -406,15 +412,7 @@ def test_corners_are_not_backed_up_twice_when_the_walk_meets_them(monkeypatch):
     # no slip and no misreading: after its first reading the robot on this 2 × 2 maze knows its cell,
     # so every belief its walks meet beyond the start is a corner. The set is the start and the 3
     # corners, each once: a corner met again would only cost a backup a stage
-    import learning.pbvi as mod
-    seen = {}
-    perseus = mod._perseus
-
-    def traced(B, V, acts, model, rng, **kw):
-        seen["B"] = B.copy()
-        return perseus(B, V, acts, model, rng, **kw)
-
-    monkeypatch.setattr(mod, "_perseus", traced)
+    seen = _trace_perseus(monkeypatch)
     m = maze_pomdp("S.\n.G\n", slip=0.0, flip=0.0)
     assert len(belief_points(m, 5, seed=0)) == 4  # the start and the 3 point masses are all it meets
     pbvi(m, n_beliefs=8, corners=True, seed=0)
