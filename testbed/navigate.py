@@ -98,13 +98,13 @@ class NavigateConfig:
         if "pbvi" in self.policies and lay.n_free > MAX_PBVI_CELLS:
             raise ConfigError(f"--layout {self.layout}: {lay.n_free} free cells; pbvi is for mazes of at most "
                               f"{MAX_PBVI_CELLS} (leave it out of --policies)")
+        if not lay.goals:
+            raise ConfigError(f"--layout {self.layout}: no goal cell to navigate to")
         corners = lay.n_free - len(lay.goals)  # the goal is terminal: no point mass there
         if "pbvi" in self.policies and self.pbvi_corners and self.pbvi_beliefs <= corners:
             raise ConfigError(f"--pbvi-beliefs = {self.pbvi_beliefs}: must be > {corners} on {self.layout} with "
                               f"--pbvi-corners (a point mass for each of its {corners} cells off the goal, and at "
                               "least one reached belief), or give --no-pbvi-corners")
-        if not lay.goals:
-            raise ConfigError(f"--layout {self.layout}: no goal cell to navigate to")
 
 
 @dataclass
