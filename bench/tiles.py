@@ -103,9 +103,15 @@ def lambda_table(pool, runs: int) -> str:
 #: paired differences are taken against.
 CART_KINDS = (
     ("binning 9 × 9 over ±1 m, ±3 m/s (the cart discretiser), α = 0.2", 81 * 5, "bins:9,9,1,3@0.2"),
+    ("binning 9 × 9, α = 0.05", 81 * 5, "bins:9,9,1,3@0.05"),
+    ("binning 9 × 9, α = 0.1", 81 * 5, "bins:9,9,1,3@0.1"),
+    ("binning 9 × 9, α = 0.15", 81 * 5, "bins:9,9,1,3@0.15"),
     ("binning 9 × 9, α = 0.3", 81 * 5, "bins:9,9,1,3@0.3"),
     ("binning 9 × 9 over ±1 m, ±1.5 m/s, α = 0.2", 81 * 5, "bins:9,9,1,1.5@0.2"),
     ("tiles 3 × 3, 4 tilings, α = 0.3", 4 * 16 * 5, "tiles:3x3/4@0.3"),
+    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.05", 81 * 5, "tiles:4x4/8/81@0.05"),
+    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.1", 81 * 5, "tiles:4x4/8/81@0.1"),
+    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.2", 81 * 5, "tiles:4x4/8/81@0.2"),
     ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.3", 81 * 5, "tiles:4x4/8/81@0.3"),
 )
 
