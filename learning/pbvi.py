@@ -70,11 +70,11 @@ def belief_points(model: POMDP, n: int, *, seed: int | np.random.Generator | Non
         raise ValueError(f"epsilon must be in [0, 1], got {epsilon}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     S, A, Z = model.n_states, model.n_actions, model.n_observations
-    seen = set() if known is None else {b.round(9).tobytes() for b in np.asarray(known, dtype=np.float64)}
+    seen = set() if known is None else {_key(b) for b in np.asarray(known, dtype=np.float64)}
     out = []
-    if model.start.round(9).tobytes() not in seen:
+    if _key(model.start) not in seen:
         out.append(model.start.copy())
-        seen.add(model.start.round(9).tobytes())
+        seen.add(_key(model.start))
     attempts = 0
     while len(out) < n and attempts < 50 * n:
         s = int(rng.choice(S, p=model.start))
@@ -88,13 +88,18 @@ def belief_points(model: POMDP, n: int, *, seed: int | np.random.Generator | Non
             if model.terminal[s]:
                 break
             b = model.condition(b)
-            key = b.round(9).tobytes()
+            key = _key(b)
             if key not in seen:
                 seen.add(key)
                 out.append(b.copy())
                 if len(out) == n:
                     break
     return np.array(out).reshape(len(out), S)
+
+
+def _key(b: np.ndarray) -> bytes:
+    """Beliefs that agree to 9 decimals are one belief of the set."""
+    return b.round(9).tobytes()
 
 
 def pbvi(model: POMDP, *, n_beliefs: int = 500, beliefs: np.ndarray | None = None, corners: bool = False,

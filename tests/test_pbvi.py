@@ -201,6 +201,14 @@ def test_belief_points_agreeing_to_9_decimals_are_one_and_are_reproducible_by_se
     assert np.array_equal(belief_points(m, 10, seed=5), belief_points(m, 10, seed=5))
 
 
+def test_beliefs_are_one_when_they_agree_to_9_decimals_and_not_to_10():
+    # nothing changes the start [¼, ¾]: a known belief 3e-10 off it (the same to 9 decimals, not
+    # to 10) is the start, so none is new; one 6e-10 off it rounds to another 9th decimal and is not
+    still = POMDP(np.broadcast_to(np.eye(2), (2, 2, 2)), np.ones((2, 2, 1)), np.zeros((2, 2)), 0.9, [0.25, 0.75])
+    assert belief_points(still, 2, seed=0, known=np.array([[0.25 + 3e-10, 0.75 - 3e-10]])).shape == (0, 2)
+    assert belief_points(still, 2, seed=0, known=np.array([[0.25 + 6e-10, 0.75 - 6e-10]])).tolist() == [[0.25, 0.75]]
+
+
 def _seen_three_ways():
     """Three states, one action that keeps the state and shows it exactly (z = s); the start belief
     [½, ½, 0]. The only beliefs: the start, [1, 0, 0] and [0, 1, 0]."""
@@ -402,7 +410,8 @@ def test_corners_are_the_non_terminal_point_masses_and_the_rest_reached(monkeypa
     with pytest.raises(ValueError, match=_msg("n_beliefs must be > 3 with corners=True (the point masses of the 3 "
                                               "non-terminal states, and at least one reached belief), got 3")):
         pbvi(m, n_beliefs=3, corners=True)
-    pbvi(m, n_beliefs=4, corners=True, max_stages=1)  # one reached belief is enough
+    pbvi(m, n_beliefs=4, corners=True, max_stages=1)  # one reached belief is enough: the start
+    assert np.array_equal(seen["B"], np.vstack([m.start, np.eye(4)[:3]]))
     with pytest.raises(ValueError, match=_msg("give beliefs or corners=True, not both: the corners are part of "
                                               "the set pbvi builds")):
         pbvi(m, beliefs=np.eye(4), corners=True)
