@@ -30,8 +30,10 @@ def test_a_free_move_reaches_the_next_centre_and_a_blocked_one_the_wall(walls):
     north = sample_motion(p, NORTH, rng, walls=walls, slip=0.0, model=EXACT)[0]
     blocked = walls.layout.grid[4][5] == "#"
     expected_y = y + (0.5 - walls.robot_radius if blocked else 1.0)
-    assert north[1] == pytest.approx(expected_y) and north[0] == pytest.approx(x)
     share = 0.596 if blocked else 0.999  # a quarter turn from the centre (the table's third bin)
+    # blocked, the robot turning left rolls right along the wall: 0.129 m a radian turned
+    expected_x = x + (0.129 * share * math.pi / 2 if blocked else 0.0)
+    assert north[1] == pytest.approx(expected_y) and north[0] == pytest.approx(expected_x)
     assert north[2] == pytest.approx(share * math.pi / 2)
 
 

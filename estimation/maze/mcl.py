@@ -10,8 +10,11 @@ The state is the robot's pose ``(x, y, yaw)``. Each step:
   Maze-v0's yaw servo makes depends on the move: from the cell's centre into free space it
   makes all of it (to 0.003 rad), but a robot pressed against a wall by its last move scrapes
   it and falls short by 0.1–0.16 rad, and a move into a wall turns about 0.6 of the angle
-  from the centre and 0–0.64 of it off it, by the angle. The model samples that response
-  from a table (:class:`MotionModel`, measured by :func:`measure_turns`), plus odometry
+  from the centre and 0–0.64 of it off it, by the angle. Turning against the wall, the robot
+  rolls along it: from the centre it ends 0.129 m along the wall per rad turned (0.12 m for a
+  quarter turn), the other way to its turn, and off the centre friction holds 0.78 of the offset
+  along the wall it had. The model samples that response from tables (:class:`MotionModel`,
+  measured by :func:`measure_turns` and :func:`measure_slides`), plus odometry
   noise in the style of *Probabilistic Robotics* (α1 rotation from rotation, α2 rotation
   from translation, α3 translation from translation, α4 translation from rotation);
 - **update**: a range model of :mod:`estimation.maze.range_models` (the likelihood field by
@@ -66,8 +69,12 @@ class MotionModel:
     ``turn_share[k][j]`` is the share of the commanded turn the yaw servo makes in situation k
     (:data:`SITUATIONS`: free or blocked, starting within ``centred`` of the cell's centre or
     not) for a turn in bin j (:data:`TURN_EDGES`), ``turn_sd[k][j]`` the spread of the turn
-    made (rad, at least ``turn_sd_min``). The defaults are :func:`measure_turns` on 6,000 random
-    moves of ``labyrinth`` (seed 1), rounded."""
+    made (rad, at least ``turn_sd_min``). In a blocked move the robot ends against the wall at
+    ``slide_keep[o] · a + slide_roll[o] · θ`` along it, with ``a`` its offset along the wall
+    before the move, ``θ`` the mean turn made, and o = 0 from the centre, 1 off it. The defaults
+    are :func:`measure_turns` and :func:`measure_slides` on 6,000 random moves of ``labyrinth``
+    (seed 1), rounded (the slides' spread about that fit: 0.0007 m from the centre, 0.025 m off
+    it)."""
 
     turn_share: tuple = ((1.005, 1.005, 0.999, 0.999, 0.999),
                          (0.69, 0.865, 0.897, 0.93, 0.999),
@@ -86,6 +93,8 @@ class MotionModel:
     alpha4: float = 0.001  # translation noise from rotation
     position_sd: float = 0.03  # where the servo leaves the robot around its target (m)
     blocked_position_sd: float = 0.08
+    slide_keep: tuple = (0.471, 0.777)  # blocked, (from the centre, off it): share kept of the offset along the wall
+    slide_roll: tuple = (-0.129, -0.044)  # blocked: metres along the wall per rad turned
 
     @classmethod
     def exact(cls) -> MotionModel:
@@ -118,13 +127,20 @@ def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, 
     blocked = ~walls.free(cx + dx * s, cy + dy * s)
     reach = np.where(blocked, 0.5 * s - walls.robot_radius, s)  # up against the wall, or the next centre
     pos_sd = np.where(blocked, model.blocked_position_sd, model.position_sd)
-    tx = cx + dx * reach + pos_sd * rng.standard_normal(n)
-    ty = cy + dy * reach + pos_sd * rng.standard_normal(n)
-    trans = np.hypot(tx - x, ty - y)
     turn = _wrap(heading - yaw)
-    k = _situation(blocked, np.hypot(x - cx, y - cy) > model.centred)
+    off = np.hypot(x - cx, y - cy) > model.centred
+    k = _situation(blocked, off)
     j = np.searchsorted(TURN_EDGES, np.abs(turn), side="right")
     share = np.asarray(model.turn_share)[k, j]
+    # Against a wall the turning robot rolls along it, and friction holds part of its offset along
+    # it; the servo's pull back to the centre line does not win against that friction.
+    o = off.astype(np.int64)
+    along = (y - cy) * dx - (x - cx) * dy  # offset along the wall, on the axis (-dy, dx): 90° left of the move
+    slide = np.where(blocked, np.asarray(model.slide_keep)[o] * along + np.asarray(model.slide_roll)[o] * share * turn,
+                     0.0)
+    tx = cx + dx * reach - dy * slide + pos_sd * rng.standard_normal(n)
+    ty = cy + dy * reach + dx * slide + pos_sd * rng.standard_normal(n)
+    trans = np.hypot(tx - x, ty - y)
     turn_sd = np.maximum(np.asarray(model.turn_sd)[k, j], model.turn_sd_min)
     a = model
     rot_sd = np.sqrt(a.alpha1 * turn ** 2 + a.alpha2 * trans ** 2 + turn_sd ** 2)
@@ -138,6 +154,22 @@ def sample_motion(particles: np.ndarray, action: int, rng: np.random.Generator, 
     return out
 
 
+def _random_moves(env, moves: int, seed: int):
+    """``moves`` uniformly random moves of a Maze-v0 ``env`` (seeded): for each one that does not
+    end the episode, ``((x, y, yaw) before, the cell before, obs after, info after, cell size)``."""
+    base = getattr(env, "unwrapped", env)
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    s = base.layout.cell_size
+    for _ in range(moves):
+        before, cell0 = (float(obs[0]), float(obs[1]), float(obs[4])), info["cell"]
+        obs, _, terminated, truncated, info = env.step(int(rng.integers(1, 5)))
+        if terminated or truncated:
+            obs, info = env.reset(seed=int(rng.integers(2**31)))
+            continue
+        yield before, cell0, obs, info, s
+
+
 def measure_turns(env, moves: int = 6000, seed: int = 1, centred: float = 0.1):
     """Maze-v0's yaw response, measured: ``(share, sd, count)``, each (4, 5) — situation
     (:data:`SITUATIONS`) by |commanded turn| bin (:data:`TURN_EDGES`) — from ``moves`` uniformly
@@ -145,20 +177,11 @@ def measure_turns(env, moves: int = 6000, seed: int = 1, centred: float = 0.1):
     move's heading). ``share`` is the least-squares slope of the turn made on the turn
     commanded, ``sd`` the spread of the turn made about it (rad); a bin never seen takes the
     nearest seen bin's figures of its situation (count 0)."""
-    base = getattr(env, "unwrapped", env)
-    rng = np.random.default_rng(seed)
-    obs, info = env.reset(seed=seed)
-    s = base.layout.cell_size
     turns, made, where = [], [], []
-    for _ in range(moves):
-        x, y, yaw0, cell0 = float(obs[0]), float(obs[1]), float(obs[4]), info["cell"]
+    for before, cell0, obs, info, s in _random_moves(env, moves, seed):
+        x, y, yaw0 = before
         off = math.hypot(x - (math.floor(x / s) + 0.5) * s, y - (math.floor(y / s) + 0.5) * s) > centred
-        obs, _, terminated, truncated, info = env.step(int(rng.integers(1, 5)))
-        if terminated or truncated:
-            obs, info = env.reset(seed=int(rng.integers(2**31)))
-            continue
-        turn = float(_wrap(np.float64(HEADINGS[info["move"]] - yaw0)))
-        turns.append(turn)
+        turns.append(float(_wrap(np.float64(HEADINGS[info["move"]] - yaw0))))
         made.append(float(_wrap(np.float64(obs[4] - yaw0))))
         where.append(2 * (info["cell"] == cell0) + off)
     turns, made, where = np.array(turns), np.array(made), np.array(where)
@@ -179,6 +202,35 @@ def measure_turns(env, moves: int = 6000, seed: int = 1, centred: float = 0.1):
                 near = seen[np.argmin(np.abs(seen - b))]
                 share[k, b], sd[k, b] = share[k, near], sd[k, near]
     return share, sd, count
+
+
+def measure_slides(env, moves: int = 6000, seed: int = 1, centred: float = 0.1):
+    """Maze-v0's slide along the wall in a blocked move, measured: ``(keep, roll, sd, count)``,
+    each of 2 (from the centre, off it), from ``moves`` random moves as :func:`measure_turns`
+    makes them. With ``a`` the robot's offset from its cell's centre along the wall (on the axis
+    90° left of the executed move) before the move and ``θ`` the turn it made, the offset after
+    is fitted by least squares as ``keep · a + roll · θ``; ``sd`` is the spread about the fit (m).
+    A situation never seen gives NaN (count 0)."""
+    rows = []
+    for (x, y, yaw0), cell0, obs, info, s in _random_moves(env, moves, seed):
+        if info["cell"] != cell0:
+            continue
+        cx, cy = (math.floor(x / s) + 0.5) * s, (math.floor(y / s) + 0.5) * s
+        h = HEADINGS[info["move"]]
+        ax, ay = -round(math.sin(h)), round(math.cos(h))  # along the wall: 90° left of the move
+        rows.append((math.hypot(x - cx, y - cy) > centred, (x - cx) * ax + (y - cy) * ay,
+                     (float(obs[0]) - cx) * ax + (float(obs[1]) - cy) * ay,
+                     float(_wrap(np.float64(obs[4] - yaw0)))))
+    r = np.array(rows, dtype=np.float64).reshape(-1, 4)
+    keep, roll, sd, count = np.full(2, np.nan), np.full(2, np.nan), np.full(2, np.nan), np.zeros(2, dtype=np.int64)
+    for k in range(2):
+        sel = r[r[:, 0] == k]
+        count[k] = len(sel)
+        if len(sel):
+            a = sel[:, [1, 3]]
+            (keep[k], roll[k]), *_ = np.linalg.lstsq(a, sel[:, 2], rcond=None)
+            sd[k] = float(np.sqrt(np.mean((sel[:, 2] - a @ np.array([keep[k], roll[k]])) ** 2)))
+    return keep, roll, sd, count
 
 
 Z_99 = 2.3263478740408408  # Φ⁻¹(0.99)
