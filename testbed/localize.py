@@ -54,6 +54,10 @@ class LocalizeConfig:
                          kind=int, optional=True, low=1, high=99_999)
     particles: str = option("kld", "MCL particles: a count in [10, 1000000], or kld for KLD-sampling")
     sensor_model: str = option("beam", "MCL's range model", choices=SENSOR_MODELS)
+    compass_sd: float = option(0.15, "MCL's compass: the spread (rad) it reads the heading Maze-v0 reports with, "
+                               "the heading the grid HMM reads its wall symbols by; wider than the truth's (exact), "
+                               "as it also absorbs the motion's errors (0: MCL without a compass)", low=0.0,
+                               high=1.0)
     slip: float = option(0.2, "probability of veering left or right", low=0.0, high=1.0)
     range_sigma: float = option(0.05, "true range noise: Gaussian hit sigma (m)", low=0.0, high=10.0)
     range_outliers: float = option(0.02, "true range noise: each of short, max-range and random readings, "
@@ -142,7 +146,7 @@ def active_chooser(setup: MazeSetup, cfg: LocalizeConfig):
     model = maze_pomdp(lay, slip=cfg.slip, flip=cfg.flip, goal_terminal=False,
                        start=np.full(lay.n_free, 1.0 / lay.n_free))
     symbol = model.O[0].argmax(axis=1)  # each cell's wall symbol
-    risk = SlipRisk(setup)
+    risk = SlipRisk(setup, compass_sd=cfg.compass_sd or None)
 
     def factory(seed: int):
         rng = np.random.default_rng([seed, 0xAC71])
@@ -242,6 +246,7 @@ def run(cfg: LocalizeConfig, *, out: Path, stem: str, progress: bool = False, me
                     setup, cfg.methods, seeds, steps=cfg.steps, global_=cfg.global_localization, kidnap=cfg.kidnap,
                     particles=None if kld else int(cfg.particles), kld=kld, recovery=recovery,
                     both=cfg.recovery == "both", sensor=cfg.sensor_model, flip=cfg.flip,
+                    compass_sd=cfg.compass_sd or None,
                     callback=keep if kind == kinds[0] else None, on_walk=walk_done(kind),
                     chooser=active_chooser(setup, cfg) if kind == "active" else None, progress=progress)
         except KeyboardInterrupt:

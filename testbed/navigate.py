@@ -48,6 +48,9 @@ class NavigateConfig:
                             item=str)
     belief: str = option("hmm", "where the belief over cells comes from: the grid HMM's forward filter on the "
                          "wall symbols read, or MCL's particle weight per cell", choices=BELIEFS)
+    compass_sd: float = option(0.15, "--belief mcl: the spread (rad) MCL reads the heading Maze-v0 reports with, "
+                               "as the HMM reads its wall symbols by it (0: MCL without a compass)", low=0.0,
+                               high=1.0)
     seeds: int = option(10, "seeded starts; every policy runs from each", low=1, high=100_000)
     seed: int = option(0, "first seed: starts use seed, seed+1, ..., seed+seeds-1", low=0, high=2**32 - 1)
     max_steps: int = option(100, "moves allowed to reach the goal", low=1, high=100_000)
@@ -212,7 +215,7 @@ def run_episode(cfg: NavigateConfig, world: World, name: str, policy, seed: int)
     start = world.starts[int(rng.integers(len(world.starts)))]
     obs, info = env.reset(seed=seed, options={"start": start})
     s0 = lay.cell_index(start)
-    mcl = None
+    mcl, compass = None, cfg.compass_sd or None
     if cfg.belief == "hmm":
         b = model.start.copy() if cfg.global_localization else np.eye(model.n_states)[s0]
         b = _observe(model, b, read_symbol(obs, lay.cell_size))
@@ -221,8 +224,8 @@ def run_episode(cfg: NavigateConfig, world: World, name: str, policy, seed: int)
         init = None if cfg.global_localization else \
             obs[[0, 1, 4]] + rng.standard_normal((kld.min_particles, 3)) * 0.05
         mcl = MCL(world.setup.walls, n=kld.max_particles if init is None else kld.min_particles, slip=cfg.slip,
-                  sensor=world.setup.sensor("beam"), init=init, kld=kld, seed=rng)
-        mcl.update(obs[5:])
+                  sensor=world.setup.sensor("beam"), init=init, kld=kld, compass_sd=compass, seed=rng)
+        mcl.update(obs[5:], heading=None if compass is None else float(obs[4]))
         b = model.condition(_normalised(mcl.cell_belief()))
     poses, cells, beliefs, errors = [obs[[0, 1, 4]]], [s0], [b], [_error(world, mcl, b, obs)]
     actions, values, rewards, informing = [], [], [], []
@@ -241,7 +244,7 @@ def run_episode(cfg: NavigateConfig, world: World, name: str, policy, seed: int)
             b, _ = model.update(b, a, read_symbol(obs, lay.cell_size))
         else:
             mcl.predict(a)
-            mcl.update(obs[5:])
+            mcl.update(obs[5:], heading=None if compass is None else float(obs[4]))
             b = _normalised(mcl.cell_belief())
         if not terminated:
             b = model.condition(b)  # it goes on, so it is not at the goal

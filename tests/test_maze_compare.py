@@ -133,7 +133,7 @@ def test_the_recorded_cloud_reads_back(tmp_path, layout):
     assert loc["summary"]["mcl"][0] == rows[0]["success"]
     # the last step's cloud, as MCL left it (Arrows2D keep float32)
     kept = []
-    run_mcl(cfg.setup(), result.walks[0], n=200, seed=0, global_=False,
+    run_mcl(cfg.setup(), result.walks[0], n=200, seed=0, global_=False, compass_sd=cfg.compass_sd,
             callback=lambda t, m: kept.append((m.pf.particles.copy(), m.pf.weights.copy())))
     poses, weights = read_cloud(rec, 0, 4)
     assert poses[:, :2] == pytest.approx(kept[4][0][:, :2], abs=1e-5)

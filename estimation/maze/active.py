@@ -13,9 +13,10 @@ cell than the robot's the most mass, estimated by a small simulated lookahead:
 - ``n`` poses after the move, drawn from MCL's motion model (:func:`~estimation.maze.mcl.sample_motion`,
   slip included), and each one's expected ranges from the range table;
 - ``m`` of them, the robot's possible outcomes, read with the true noise;
-- each reading scored by the sensor model against all ``n`` poses: the filter's posterior over
-  the lookahead's poses, summed by cell. A reading fools the filter when its heaviest cell
-  is not the reading pose's.
+- each reading scored by the sensor model (and, with ``compass_sd``, by MCL's compass model on
+  the reading pose's heading) against all ``n`` poses: the filter's posterior over the
+  lookahead's poses, summed by cell. A reading fools the filter when its heaviest cell is not
+  the reading pose's.
 
 Recommended use::
 
@@ -41,10 +42,12 @@ class SlipRisk:
     """The probability that a move from ``pose`` leaves MCL's cell wrong (see the module docstring)."""
 
     def __init__(self, setup: MazeSetup, *, n: int = 300, m: int = 60, n_beams: int = 8,
-                 motion: MotionModel = MOTION):
+                 motion: MotionModel = MOTION, compass_sd: float | None = None):
         if not 1 <= m <= n:
             raise ValueError(f"SlipRisk needs 1 <= m <= n, got m = {m}, n = {n}")
-        self.setup, self.n, self.m, self.motion = setup, n, m, motion
+        if compass_sd is not None and not compass_sd > 0:
+            raise ValueError(f"SlipRisk needs compass_sd > 0 or None, got {compass_sd!r}")
+        self.setup, self.n, self.m, self.motion, self.compass_sd = setup, n, m, motion, compass_sd
         z_max = setup.walls.range_max
         self.truth = BeamNoise(z_max=z_max, **setup.noise)
         self.model = BeamNoise(z_max=z_max, **setup.model_noise)
@@ -61,12 +64,16 @@ class SlipRisk:
         return after, expected, np.unique(np.floor(after[:, :2] / s), axis=0, return_inverse=True)[1]
 
     def __call__(self, pose, action: int, rng: np.random.Generator) -> float:
-        _, expected, cell = self.outcomes(pose, action, rng)
+        after, expected, cell = self.outcomes(pose, action, rng)
         if cell.max() == 0:  # every outcome in one cell: nothing to confuse it with
             return 0.0
         read = rng.choice(self.n, self.m, replace=False)
         z = self.truth.sample(expected[read], rng)
-        return fooled(self.model.logpdf(z[:, None, :], expected[None, :, :]).sum(axis=2), cell, cell[read])
+        ll = self.model.logpdf(z[:, None, :], expected[None, :, :]).sum(axis=2)
+        if self.compass_sd is not None:  # the compass reads the reading pose's heading, exact as in Maze-v0
+            d = (after[None, :, 2] - after[read, None, 2] + np.pi) % (2 * np.pi) - np.pi
+            ll = ll - 0.5 * (d / self.compass_sd) ** 2
+        return fooled(ll, cell, cell[read])
 
 
 def fooled(ll: np.ndarray, cell: np.ndarray, truth: np.ndarray) -> float:

@@ -72,9 +72,12 @@ CloudCallback = Callable[[int, MCL], None]
 
 
 def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str = "beam", global_: bool = True,
-            kld: KLD | None = None, recovery: Recovery | None = None,
+            kld: KLD | None = None, recovery: Recovery | None = None, compass_sd: float | None = None,
             callback: CloudCallback | None = None) -> Track:
-    """MCL along ``w``: global, or from the true start (``global_=False``, a tight cloud there)."""
+    """MCL along ``w``: global, or from the true start (``global_=False``, a tight cloud there);
+    with ``compass_sd``, reading the walk's compass (``w.headings``) too."""
+    if compass_sd is not None and w.headings is None:
+        raise ValueError("run_mcl: compass_sd needs a walk with headings (the compass), this one has none")
     rng = np.random.default_rng(seed)
     count = n if kld is None else kld.max_particles if global_ else kld.min_particles
     init = None
@@ -82,14 +85,14 @@ def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str 
         init = w.poses[0] + rng.standard_normal((count, 3)) * np.array([0.05, 0.05, 0.05])
     t0 = time.perf_counter()
     mcl = MCL(setup.walls, n=count, slip=setup.slip, sensor=setup.sensor(sensor), init=init, kld=kld,
-              recovery=recovery, seed=rng)
+              recovery=recovery, compass_sd=compass_sd, seed=rng)
     poses, used, covs, cells, conf = [], [], [], [], []
     elapsed = 0.0
     for t in range(w.steps + 1):
         if t:
             t0 = time.perf_counter()
             mcl.predict(int(w.actions[t - 1]))
-        mcl.update(w.ranges[t])
+        mcl.update(w.ranges[t], heading=None if compass_sd is None else float(w.headings[t]))
         pose, cov = mcl.estimate()
         elapsed += time.perf_counter() - t0
         poses.append(pose)
@@ -313,14 +316,15 @@ DETERMINISTIC = ("success", "converge_median", "rmse", "rmse_ci", "heading_deg",
 def compare(setup: MazeSetup, methods=METHODS, seeds=range(10), *, steps: int = 40, global_: bool = False,
             kidnap: int | None = None, particles: int | None = 2000, kld: KLD | None = None,
             recovery: Recovery | None = None, sensor: str = "beam", flip: float = 0.1, both: bool = False,
-            callback: Callable[[str, int, int, object], None] | None = None,
+            compass_sd: float | None = None, callback: Callable[[str, int, int, object], None] | None = None,
             on_walk: Callable[[int, LocalizeResult], None] | None = None,
             chooser: Callable[[int], Callable] | None = None, progress: bool = False) -> LocalizeResult:
     """Every method on the same seeded walks, rows over seeds (as :func:`estimation.cart.compare.compare`
     does for the cart's filters). ``particles``: MCL's fixed count, or None with ``kld``; ``flip``:
     the HMM's wall-bit misreading probability; ``sensor``: MCL's range model, one of
     :data:`~estimation.maze.problem.SENSOR_MODELS`. ``mcl`` runs with ``recovery`` (None: without); with
-    ``both``, ``mcl`` runs without it and ``mcl+recovery`` with it, side by side (the kidnap's table).
+    ``both``, ``mcl`` runs without it and ``mcl+recovery`` with it, side by side (the kidnap's table);
+    ``compass_sd``: MCL reads the compass with this spread (rad; None: no compass).
     ``callback(method, seed, t, state)`` sees each MCL step (state: the :class:`MCL`);
     ``on_walk(i, result)`` is called when walk ``i`` is done by every method, with the result so far;
     ``chooser(seed)`` makes each walk's ``choose`` (see :func:`walk`): an active walk."""
@@ -341,7 +345,7 @@ def compare(setup: MazeSetup, methods=METHODS, seeds=range(10), *, steps: int = 
             if m in ("mcl", "mcl+recovery"):
                 cb = (lambda t, state, m=m, seed=seed: callback(m, seed, t, state)) if callback else None
                 rec = recovery if m == "mcl+recovery" or not both else None
-                tr = run_mcl(setup, w, n=particles, kld=kld, recovery=rec,
+                tr = run_mcl(setup, w, n=particles, kld=kld, recovery=rec, compass_sd=compass_sd,
                              sensor=sensor, global_=global_, seed=seed, callback=cb)
             elif m == "hmm":
                 tr = run_hmm(setup, w, flip=flip, start=None if global_ else w.cells[0])

@@ -18,7 +18,10 @@ The state is the robot's pose ``(x, y, yaw)``. Each step:
   noise in the style of *Probabilistic Robotics* (α1 rotation from rotation, α2 rotation
   from translation, α3 translation from translation, α4 translation from rotation);
 - **update**: a range model of :mod:`estimation.maze.range_models` (the likelihood field by
-  default) weights the particles; one inside a wall gets zero weight.
+  default) weights the particles; one inside a wall gets zero weight. With ``compass_sd``, a
+  compass reading (Maze-v0 reports its heading, ``obs[4]``, the one the grid HMM reads the wall
+  symbols with) weighs them too, by a normal on the wrapped heading error. Without it, places
+  that look alike turned by a quarter or half turn can only be told apart by the moves.
 
 Two options from *Probabilistic Robotics* (ch. 8):
 
@@ -34,8 +37,9 @@ Recommended use::
 
     from estimation.maze.mcl import MCL
     from estimation.maze.range_models import WallMap
-    mcl = MCL(WallMap(layout), n=5000, slip=0.2, seed=0)   # global: particles over all free space
-    mcl.predict(action); mcl.update(obs[5:])                # after each Maze-v0 step
+    mcl = MCL(WallMap(layout), n=5000, slip=0.2, compass_sd=0.15, seed=0)  # global: over all free space
+    mcl.update(obs[5:], heading=obs[4])                     # the start's reading
+    mcl.predict(action); mcl.update(obs[5:], heading=obs[4])  # after each Maze-v0 step
     mcl.pose                                                # weighted mean, circular in yaw
 
 The weights live in log scale in :class:`~estimation.particle_filter.ParticleFilter`, which
@@ -301,8 +305,13 @@ class MCL:
 
     def __init__(self, walls: WallMap, *, n: int, slip: float, sensor=None, motion: MotionModel = MotionModel(),
                  init: np.ndarray | None = None, resample: str = "systematic", ess_threshold: float = 0.5,
-                 kld: KLD | None = None, recovery: Recovery | None = None,
+                 kld: KLD | None = None, recovery: Recovery | None = None, compass_sd: float | None = None,
                  seed: int | np.random.Generator | None = None):
+        if compass_sd is not None and not (0 < compass_sd <= math.pi and math.isfinite(compass_sd)):
+            raise ValueError(f"compass_sd must be in (0, pi] rad, or None for no compass, got {compass_sd!r}")
+        self.compass_sd = compass_sd
+        self._heading: float | None = None  # the compass reading of the update under way
+        self._fresh = init is None  # a global start before its first update: its headings may be drawn then
         self.rng = rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
         self.walls, self.slip, self.motion, self.kld, self.recovery = walls, float(slip), motion, kld, recovery
         self.sensor = sensor if sensor is not None else LikelihoodField(walls)
@@ -320,8 +329,19 @@ class MCL:
         self._lookup: np.ndarray | None = None  # (rows, cols) -> free-cell index, made when first needed
 
     def _filter(self, particles: np.ndarray) -> ParticleFilter:
-        return ParticleFilter(particles, self._transition, self.sensor.logpdf, resample=self.resample_name,
+        return ParticleFilter(particles, self._transition, self._loglik, resample=self.resample_name,
                               ess_threshold=self.ess_threshold, seed=self.rng)
+
+    def _loglik(self, particles: np.ndarray, ranges: np.ndarray) -> np.ndarray:
+        ll = self.sensor.logpdf(particles, ranges)
+        if self._heading is None:
+            return ll
+        sd = self.compass_sd
+        d = _wrap(particles[:, 2] - self._heading)
+        return ll - 0.5 * (d / sd) ** 2 - math.log(sd * math.sqrt(2.0 * math.pi))
+
+    def _compass_draw(self, n: int, heading: float) -> np.ndarray:
+        return _wrap(heading + self.compass_sd * self.rng.standard_normal(n))
 
     def _transition(self, particles, action, rng):
         return sample_motion(particles, int(action), rng, walls=self.walls, slip=self.slip, model=self.motion)
@@ -365,9 +385,25 @@ class MCL:
         particles = np.concatenate(parts)[:m if m is not None else total]
         self.pf = self._filter(particles.copy())
 
-    def update(self, ranges) -> None:
+    def update(self, ranges, heading: float | None = None) -> None:
+        """Weight by the ranges and, with ``compass_sd``, the compass ``heading`` (rad; None: no
+        reading this step). A global start's first compass reading draws its headings from the
+        compass's normal instead of weighting uniform ones: the same posterior, with no particle
+        spent on headings the compass rules out."""
+        if heading is not None and self.compass_sd is None:
+            raise ValueError("update got a compass heading, but this MCL has no compass (compass_sd=None)")
+        if heading is not None and not math.isfinite(heading):
+            raise ValueError(f"heading must be a finite angle (rad), got {heading!r}")
         pf = self.pf
-        pf.update(ranges)
+        self._heading = heading
+        if heading is not None and self._fresh:
+            pf.particles[:, 2] = self._compass_draw(pf.N, heading)
+            self._heading = None  # drawn from the compass: weighting by it again would count it twice
+        self._fresh = False
+        try:
+            pf.update(ranges)
+        finally:
+            self._heading = None
         self.injected = 0
         if self.recovery is None or not math.isfinite(pf.log_likelihood):
             return
@@ -391,7 +427,7 @@ class MCL:
             swap = self.rng.random(pf.N) < p
             self.injected = int(swap.sum())
             if self.injected:
-                pf.particles[swap] = self.walls.sample_free(self.injected, self.rng)
+                pf.particles[swap] = self._random_poses(self.injected, heading)
             return
         # KLD: the same mixture, (1 - p) the cloud and p uniform, but with the uniform part drawn
         # at up to max_particles poses (a few hundred random poses cannot find a robot in a maze);
@@ -402,9 +438,16 @@ class MCL:
         self.injected = m
         logw = np.concatenate([pf.logw + math.log1p(-p) if p < 1.0 else np.full(pf.N, -math.inf),
                                np.full(m, math.log(p) - math.log(m))])
-        self.pf = self._filter(np.vstack([pf.particles, self.walls.sample_free(m, self.rng)]))
+        self.pf = self._filter(np.vstack([pf.particles, self._random_poses(m, heading)]))
         self.pf.logw = logw
         self.pf.weights = np.exp(logw)
+
+    def _random_poses(self, m: int, heading: float | None) -> np.ndarray:
+        """Recovery's random poses: uniform over free space, headed by the compass when it read."""
+        poses = self.walls.sample_free(m, self.rng)
+        if heading is not None:
+            poses[:, 2] = self._compass_draw(m, heading)
+        return poses
 
     def _mode(self) -> tuple[np.ndarray, np.ndarray]:
         """The particles within half a cell of the heaviest cell's best particle, and their
