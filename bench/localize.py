@@ -42,7 +42,7 @@ def table(cfg: LocalizeConfig, layouts: list[str], seeds: int) -> list[dict]:
                                           steps=cfg.steps, global_=cfg.global_localization, kidnap=cfg.kidnap,
                                           particles=None if kld else int(cfg.particles), kld=kld,
                                           recovery=recovery, both=cfg.recovery == "both",
-                                          sensor=cfg.sensor_model, flip=cfg.flip))
+                                          sensor=cfg.sensor_model, flip=cfg.flip, compass_sd=cfg.compass_sd or None))
     rows = []
     for m in results[0].tracks:
         walks = [w for r in results for w in r.walks]

@@ -102,13 +102,14 @@ TESTS = {
     "estimation/cart/closed_loop.py": ["tests/test_control.py", "tests/test_cart_mutants.py"],
     "estimation/cart/control.py": ["tests/test_control.py", "tests/test_cart_mutants.py"],
     "estimation/maze/mcl.py": ["tests/test_mcl.py", "tests/test_active_localisation.py", "tests/test_mcl_mutants.py",
-                               "tests/test_last_mutants.py"],
-    "estimation/maze/active.py": ["tests/test_active_localisation.py"],
+                               "tests/test_last_mutants.py", "tests/test_mcl_slides.py", "tests/test_mcl_compass.py"],
+    "estimation/maze/active.py": ["tests/test_active_localisation.py", "tests/test_mcl_compass.py"],
     "estimation/maze/range_models.py": ["tests/test_range_models.py", "tests/test_range_models_mutants.py",
                                         "tests/test_last_mutants.py"],
-    "estimation/maze/compare.py": ["tests/test_maze_compare.py", "tests/test_estimation_mutants.py"],
+    "estimation/maze/compare.py": ["tests/test_maze_compare.py", "tests/test_estimation_mutants.py",
+                                   "tests/test_mcl_compass.py"],
     "estimation/maze/problem.py": ["tests/test_maze_compare.py", "tests/test_interrupt.py",
-                                   "tests/test_maze_problem_mutants.py"],
+                                   "tests/test_maze_problem_mutants.py", "tests/test_mcl_compass.py"],
     "estimation/maze/localize.py": ["tests/test_hmm.py", "tests/test_estimation_mutants.py"],
     "estimation/record.py": ["tests/test_verify.py", "tests/test_export.py", "tests/test_estimation_mutants.py"],
     # the packages' __init__ modules: their re-exports, lazy names and light imports
@@ -196,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tests", nargs="+", help="test files (default: the module's in TESTS)")
     p.add_argument("--sample", type=int, default=None, help="run a seeded random sample of this many mutants")
     p.add_argument("--seed", type=int, default=0, help="the sample's seed")
+    p.add_argument("--match", default=None, help="run only the mutants whose names match this regular expression "
+                   "(mutmut names them MODULE.x_FUNCTION__mutmut_N, methods xǁCLASSǁMETHOD__mutmut_N)")
     p.add_argument("--max-children", type=int, default=2)
     p.add_argument("--show", action="store_true", help="print each survivor's diff and stop")
     p.add_argument("--verbose", action="store_true", help="show mutmut's own progress")
@@ -210,13 +213,17 @@ def main(argv: list[str] | None = None) -> int:
                 print(subprocess.run(["mutmut", "show", name], cwd=work, capture_output=True, text=True).stdout)
         return 0
     names: list[str] = []
-    if args.sample:
+    if args.sample or args.match:
         # generate the mutants (and check the clean run) without running them: an empty name list
         # runs all, so ask for one that does not exist and read the list mutmut then wrote
         subprocess.run(["mutmut", "run", "--max-children", str(args.max_children), "none.__nothing__"], cwd=work,
                        capture_output=True, text=True)
         every = sorted(mutants_of(work))
-        names = sorted(random.Random(args.seed).sample(every, min(args.sample, len(every))))
+        if args.match:
+            every = [m for m in every if re.search(args.match, m)]
+            if not every:
+                p.error(f"--match {args.match!r}: no mutant of {args.module} matches")
+        names = sorted(random.Random(args.seed).sample(every, min(args.sample, len(every)))) if args.sample else every
     run = subprocess.run(["mutmut", "run", "--max-children", str(args.max_children), *names], cwd=work,
                          stdout=None if args.verbose else subprocess.DEVNULL)
     if run.returncode not in (0, 1):
