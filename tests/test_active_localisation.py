@@ -9,6 +9,8 @@ import pytest
 
 import sim  # noqa: F401
 from estimation.maze.mcl import SITUATIONS, TURN_EDGES, MotionModel, measure_turns, sample_motion
+from estimation.maze.active import SlipRisk
+from estimation.maze.problem import MazeSetup
 from estimation.maze.range_models import WallMap
 from learning.pomdp import POMDP, hypotheses, telling_path
 from sim.layouts import EAST, NORTH, WEST, left_of, right_of
@@ -333,3 +335,18 @@ def test_fooled_counts_readings_whose_heaviest_cell_is_another_by_hand():
     far = np.array([[0.0, -1.0, -3.0], [-1000.0, -1001.0, -999.0]])
     assert fooled(far, cell, np.array([0, 1])) == 0.0
     assert fooled(far + 800.0, cell, np.array([0, 1])) == 0.0
+
+
+def test_with_m_equal_to_n_every_lookahead_pose_reads_once():
+    # noise-free readings: each pose's reading is its expected ranges, so reading all n poses
+    # once (without replacement) gives exactly the share of poses whose reading fools the
+    # filter, whatever order they are drawn in; drawing with replacement would repeat some
+    from estimation.maze.active import fooled
+    setup = MazeSetup("labyrinth", slip=0.2, noise=dict(sigma_hit=1e-9),
+                      model_noise=dict(sigma_hit=0.15, p_short=0.05, p_max=0.02, p_rand=0.05))
+    risk = SlipRisk(setup, n=200, m=200)
+    pose = np.array([*setup.lay.cell_to_world((1, 1)), 0.0])
+    got = risk(pose, 3, np.random.default_rng(5))
+    _, expected, cell = risk.outcomes(pose, 3, np.random.default_rng(5))
+    every = fooled(risk.model.logpdf(expected[:, None, :], expected[None, :, :]).sum(axis=2), cell, cell)
+    assert got == every == 15 / 200

@@ -31,6 +31,7 @@ import numpy as np
 
 from sim.range_noise import BeamNoise
 
+from .compass import compass_logpdf
 from .mcl import MotionModel, sample_motion
 from .problem import MazeSetup
 from .range_models import beam_angles
@@ -71,8 +72,7 @@ class SlipRisk:
         z = self.truth.sample(expected[read], rng)
         ll = self.model.logpdf(z[:, None, :], expected[None, :, :]).sum(axis=2)
         if self.compass_sd is not None:  # the compass reads the reading pose's heading, exact as in Maze-v0
-            d = (after[None, :, 2] - after[read, None, 2] + np.pi) % (2 * np.pi) - np.pi
-            ll = ll - 0.5 * (d / self.compass_sd) ** 2
+            ll = ll + compass_logpdf(after[None, :, 2], after[read, None, 2], self.compass_sd)
         return fooled(ll, cell, cell[read])
 
 

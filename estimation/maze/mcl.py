@@ -57,6 +57,7 @@ import numpy as np
 from sim.layouts import HEADINGS
 
 from ..particle_filter import ParticleFilter
+from .compass import compass_logpdf
 from .range_models import LikelihoodField, WallMap
 
 #: the upper edges (rad) of the |commanded turn| bins of :class:`MotionModel`'s turn table: about
@@ -336,9 +337,7 @@ class MCL:
         ll = self.sensor.logpdf(particles, ranges)
         if self._heading is None:
             return ll
-        sd = self.compass_sd
-        d = _wrap(particles[:, 2] - self._heading)
-        return ll - 0.5 * (d / sd) ** 2 - math.log(sd * math.sqrt(2.0 * math.pi))
+        return ll + compass_logpdf(particles[:, 2], self._heading, self.compass_sd)
 
     def _compass_draw(self, n: int, heading: float) -> np.ndarray:
         return _wrap(heading + self.compass_sd * self.rng.standard_normal(n))
