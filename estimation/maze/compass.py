@@ -21,5 +21,5 @@ import numpy as np
 
 def compass_logpdf(yaw, heading, sd: float) -> np.ndarray:
     """``log N(wrap(yaw − heading); 0, sd²)``, broadcast over ``yaw`` and ``heading`` (rad)."""
-    d = (np.asarray(yaw, dtype=np.float64) - heading + math.pi) % (2.0 * math.pi) - math.pi
+    d = (np.asarray(yaw) - heading + math.pi) % (2.0 * math.pi) - math.pi  # + pi makes it a float
     return -0.5 * (d / sd) ** 2 - math.log(sd * math.sqrt(2.0 * math.pi))
