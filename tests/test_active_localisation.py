@@ -338,15 +338,13 @@ def test_fooled_counts_readings_whose_heaviest_cell_is_another_by_hand():
 
 
 def test_with_m_equal_to_n_every_lookahead_pose_reads_once():
-    # noise-free readings: each pose's reading is its expected ranges, so reading all n poses
-    # once (without replacement) gives exactly the share of poses whose reading fools the
-    # filter, whatever order they are drawn in; drawing with replacement would repeat some
-    from estimation.maze.active import fooled
-    setup = MazeSetup("labyrinth", slip=0.2, noise=dict(sigma_hit=1e-9),
-                      model_noise=dict(sigma_hit=0.15, p_short=0.05, p_max=0.02, p_rand=0.05))
-    risk = SlipRisk(setup, n=200, m=200)
-    pose = np.array([*setup.lay.cell_to_world((1, 1)), 0.0])
-    got = risk(pose, 3, np.random.default_rng(5))
-    _, expected, cell = risk.outcomes(pose, 3, np.random.default_rng(5))
-    every = fooled(risk.model.logpdf(expected[:, None, :], expected[None, :, :]).sum(axis=2), cell, cell)
-    assert got == every == 15 / 200
+    # three outcomes that read alike, two of them in cell 0: a reading of the one in cell 1 is
+    # always fooled (cell 0 holds twice its mass), one of cell 0 never is. Read without
+    # replacement, each outcome once, the risk is 1/3 whatever the draw; with replacement it
+    # would be 0, 1/3, 2/3 or 1 by the draw.
+    class Alike(SlipRisk):
+        def outcomes(self, pose, action, rng):
+            return np.zeros((3, 3)), np.full((3, 8), 1.5), np.array([0, 0, 1])
+
+    risk = Alike(MazeSetup("labyrinth"), n=3, m=3)
+    assert [risk(np.zeros(3), 1, np.random.default_rng(s)) for s in range(12)] == [1 / 3] * 12
