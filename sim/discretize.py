@@ -6,7 +6,8 @@ One wrapper per concern, built on gymnasium's own ``DiscretizeObservation`` and
 - :func:`box_bins` — uniform bins over chosen observation dimensions between
   explicit bounds, values outside clipped into the end bins;
 - :class:`MazeCells` — the maze robot's cell index (optionally × a heading bin);
-- :func:`cart_discretizer` — a few force levels, binned tracking error and velocity.
+- :func:`cart_discretizer` — a few force levels, binned tracking error and velocity (the
+  cart's own or, :func:`cart_view`, relative to the target's).
 
 Each discretised env carries ``discretizer_spec``, a JSON-able dict that
 :func:`discretize` turns back into the same wrapper stack (saved with Q-tables).
@@ -103,16 +104,33 @@ class MazeCells(gym.ObservationWrapper):
         return index * self.headings + min(turn, self.headings - 1)
 
 
+#: what the cart's velocity dimension can be: its own ``v`` (the default) or ``v − v_target``
+CART_VELOCITIES = ("cart", "relative")
+
+
+def cart_view(velocity: str = "cart"):
+    """The cart's 2-D view of its observation ``[x, v, x_target, v_target]``: ``(x − x_target, v)``
+    with ``velocity="cart"`` (the default), ``(x − x_target, v − v_target)`` with ``"relative"``
+    (the error's own rate, which the cart's velocity alone leaves hidden: the target's phase)."""
+    if velocity not in CART_VELOCITIES:
+        raise ValueError(f"velocity must be one of {', '.join(CART_VELOCITIES)}, got {velocity!r}")
+    if velocity == "relative":
+        return lambda o: np.array([o[0] - o[2], o[1] - o[3]])
+    return lambda o: np.array([o[0] - o[2], o[1]])
+
+
 def cart_discretizer(env: gym.Env, force_levels: int = 5, error_bins: int = 9, velocity_bins: int = 9,
-                     error_range: float = 1.0, velocity_range: float = 3.0) -> gym.Env:
+                     error_range: float = 1.0, velocity_range: float = 3.0, velocity: str = "cart") -> gym.Env:
     """The cart with ``force_levels`` discrete forces and binned tracking error and velocity.
 
     Changes the action: ``Discrete(force_levels)``, each level the centre of one of
     ``force_levels`` equal slices of the motor's range (gymnasium's ``DiscretizeAction``;
     with an odd count the middle level is zero force). Changes the observation: the state
     is the bin of ``(x − x_target, v)``, ``error_bins × velocity_bins`` uniform bins over
-    ``±error_range`` and ``±velocity_range``, clipped at the ends. Rewards and ``info``
-    (truth, noisy measurement) pass through.
+    ``±error_range`` and ``±velocity_range``, clipped at the ends. With ``velocity="relative"``
+    the second dimension is ``v − v_target`` instead of ``v`` (:func:`cart_view`; same bins and
+    range); the spec then records ``"velocity": "relative"`` (the default leaves it out). Rewards
+    and ``info`` (truth, noisy measurement) pass through.
 
     Example::
 
@@ -130,13 +148,15 @@ def cart_discretizer(env: gym.Env, force_levels: int = 5, error_bins: int = 9, v
         if not (v > 0 and math.isfinite(v)):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     err = TransformObservation(
-        env, lambda o: np.array([o[0] - o[2], o[1]]),
+        env, cart_view(velocity),
         spaces.Box(np.array([-math.inf, -math.inf]), np.array([math.inf, math.inf]), dtype=np.float64))
     out = box_bins(err, [error_bins, velocity_bins], [-error_range, -velocity_range], [error_range, velocity_range])
     out = DiscretizeAction(out, bins=force_levels)
     out.discretizer_spec = {"type": "cart", "force_levels": force_levels, "error_bins": error_bins,
                             "velocity_bins": velocity_bins, "error_range": error_range,
                             "velocity_range": velocity_range}
+    if velocity != "cart":
+        out.discretizer_spec["velocity"] = velocity
     return out
 
 

@@ -35,6 +35,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .discretize import CART_VELOCITIES, cart_view
+
 
 class TileCoder:
     """``coder(x)`` → the ``n_tilings`` active feature indices of a point (see the module docstring);
@@ -167,7 +169,11 @@ def tiles_for(env: gym.Env, spec: str, n_tilings: int, hash_size: int | None = N
     """``tiles:8x8`` (tiles per dimension) around the testbed's and gymnasium's continuous worlds:
     MountainCar (position, velocity), Cart-v0 (tracking error, velocity: as the binning sees
     them), Maze-v0 (its continuous pose x, y, yaw, the yaw wrapping). Its ``discretizer_spec``
-    rebuilds it (:func:`sim.discretize.discretize`)."""
+    rebuilds it (:func:`sim.discretize.discretize`).
+
+    On Cart-v0 only, ``tiles:AxB:relative`` codes the velocity relative to the target's,
+    ``v − v_target``, over the same ±3 m/s instead of the cart's own ``v`` (``tiles:AxB:cart``
+    is the default view; :func:`sim.discretize.cart_view`); nothing else changes."""
     out = _tiles_for(env, spec, n_tilings, hash_size)
     out.discretizer_spec = {"type": "tiles", "features": spec, "n_tilings": n_tilings, "hash_size": hash_size}
     return out
@@ -176,14 +182,21 @@ def tiles_for(env: gym.Env, spec: str, n_tilings: int, hash_size: int | None = N
 def _tiles_for(env: gym.Env, spec: str, n_tilings: int, hash_size: int | None) -> gym.Env:
     if not spec.startswith("tiles:"):
         raise ValueError(f"features must be tiles:AxB…, got {spec!r}")
+    shape, colon, view = spec[len("tiles:"):].partition(":")
     try:
-        tiles = [int(t) for t in spec[len("tiles:"):].split("x")]
+        tiles = [int(t) for t in shape.split("x")]
     except ValueError:
         raise ValueError(f"features {spec!r}: the tiles per dimension must be integers, as in tiles:8x8") from None
     env_id = env.spec.id if env.spec else ""
+    if colon and env_id != "testbed/Cart-v0":
+        raise ValueError(f"features {spec}: a view after the tiles (:{view}) is testbed/Cart-v0's only, "
+                         f"not {env_id or 'the env'}'s")
     if env_id == "testbed/Cart-v0":  # the binning's view and its five force levels (sim.discretize.cart_discretizer)
         from gymnasium.wrappers import DiscretizeAction, TransformObservation
-        err = TransformObservation(env, lambda o: np.array([o[0] - o[2], o[1]]),
+        if colon and view not in CART_VELOCITIES:
+            raise ValueError(f"features {spec}: the view after the tiles must be one of "
+                             f"{', '.join(CART_VELOCITIES)}, got {view!r}")
+        err = TransformObservation(env, cart_view(view or "cart"),
                                    spaces.Box(np.array([-1.0, -3.0]), np.array([1.0, 3.0]), dtype=np.float64))
         _need(tiles, 2, spec, "the tracking error and the velocity")
         return DiscretizeAction(TileObservation(err, tiles=tiles, n_tilings=n_tilings, hash_size=hash_size), bins=5)

@@ -72,7 +72,8 @@ class LearnConfig:
     seed: int = option(0, "master seed: training resets, agent, evaluation", low=0, high=2**32 - 1)
     features: str = option("none", "none: a tabular agent on the discretiser's states; tiles:AxB…: a linear agent "
                            "on tile-coded features, A x B … tiles per dimension (MountainCar: position, velocity; "
-                           "Cart-v0: tracking error, velocity; Maze-v0: x, y, yaw)")
+                           "Cart-v0: tracking error, velocity, or with tiles:AxB:relative the velocity relative to "
+                           "the target's; Maze-v0: x, y, yaw)")
     tilings: int = option(8, "tilings of --features tiles (a power of 2; the book advises 4 x the dimensions)",
                           low=1, high=64)
     hash_size: int = option(None, "tiles: hash the features into a table of this many (none: one weight per tile)",
