@@ -97,24 +97,24 @@ def lambda_table(pool, runs: int) -> str:
             "(95% CI)\n\n" + "\n".join(lines))
 
 
-#: the rows of the Cart-v0 table: (label, weights, key); a key is ``bins:E,V,ERR,VEL@ALPHA`` (the
-#: cart discretiser's error and velocity bins over ±ERR m and ±VEL m/s) or ``tiles:AxB/N[/H]@ALPHA``
-#: (N tilings, hashed into H indices a force level when given). The first row is the baseline the
-#: paired differences are taken against.
+#: the rows of the Cart-v0 table: (label, weights, key, against); a key is
+#: ``bins:E,V,ERR,VEL[,VIEW]@ALPHA`` (the cart discretiser's error and velocity bins over ±ERR m and
+#: ±VEL m/s) or ``tiles:AxB[:VIEW]/N[/H]@ALPHA`` (N tilings, hashed into H indices a force level
+#: when given); VIEW is ``relative`` for the velocity relative to the target's (default: the
+#: cart's own). ``against`` is the key of the row a row's paired difference is taken against (the
+#: best binning of its memory), or None.
 CART_KINDS = (
-    ("binning 9 × 9 over ±1 m, ±3 m/s (the cart discretiser), α = 0.2", 81 * 5, "bins:9,9,1,3@0.2"),
-    ("binning 9 × 9, α = 0.05", 81 * 5, "bins:9,9,1,3@0.05"),
-    ("binning 9 × 9, α = 0.1", 81 * 5, "bins:9,9,1,3@0.1"),
-    ("binning 9 × 9, α = 0.15", 81 * 5, "bins:9,9,1,3@0.15"),
-    ("binning 9 × 9, α = 0.3", 81 * 5, "bins:9,9,1,3@0.3"),
-    ("binning 9 × 9 over ±1 m, ±1.5 m/s, α = 0.2", 81 * 5, "bins:9,9,1,1.5@0.2"),
-    ("tiles 3 × 3, 4 tilings, α = 0.05", 4 * 16 * 5, "tiles:3x3/4@0.05"),
-    ("tiles 3 × 3, 4 tilings, α = 0.1", 4 * 16 * 5, "tiles:3x3/4@0.1"),
-    ("tiles 3 × 3, 4 tilings, α = 0.3", 4 * 16 * 5, "tiles:3x3/4@0.3"),
-    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.05", 81 * 5, "tiles:4x4/8/81@0.05"),
-    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.1", 81 * 5, "tiles:4x4/8/81@0.1"),
-    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.2", 81 * 5, "tiles:4x4/8/81@0.2"),
-    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.3", 81 * 5, "tiles:4x4/8/81@0.3"),
+    ("binning 9 × 9 over ±1 m, ±3 m/s (the cart discretiser), α = 0.05", 81 * 5, "bins:9,9,1,3@0.05", None),
+    ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.2", 81 * 5, "tiles:4x4/8/81@0.2", "bins:9,9,1,3@0.05"),
+    ("relative: binning 9 × 9, α = 0.05", 81 * 5, "bins:9,9,1,3,relative@0.05", None),
+    ("relative: tiles 3 × 3, 8 tilings hashed into 81 a level, α = 0.3", 81 * 5, "tiles:3x3:relative/8/81@0.3",
+     "bins:9,9,1,3,relative@0.05"),
+    ("relative: binning 12 × 12, α = 0.1", 144 * 5, "bins:12,12,1,3,relative@0.1", None),
+    ("relative: binning 24 × 24, α = 0.3", 576 * 5, "bins:24,24,1,3,relative@0.3", None),
+    ("relative: binning 24 × 24, α = 0.4", 576 * 5, "bins:24,24,1,3,relative@0.4", None),
+    ("relative: binning 24 × 24, α = 0.5", 576 * 5, "bins:24,24,1,3,relative@0.5", None),
+    ("relative: tiles 5 × 5, 16 tilings, α = 0.3", 16 * 36 * 5, "tiles:5x5:relative/16@0.3",
+     "bins:24,24,1,3,relative@0.4"),
 )
 
 
@@ -139,8 +139,9 @@ def cart_run(args) -> float:
             env, agent = learn.build(cfg, "sarsa")
             r = train(env, agent, episodes, seed=seed, max_steps=200).returns
     else:
-        e, v, er, vr = spec[len("bins:"):].split(",")
-        shape = dict(error_bins=int(e), velocity_bins=int(v), error_range=float(er), velocity_range=float(vr))
+        e, v, er, vr, *view = spec[len("bins:"):].split(",")
+        shape = {"error_bins": int(e), "velocity_bins": int(v), "error_range": float(er),
+                 "velocity_range": float(vr), "velocity": view[0] if view else "cart"}
         plain = D.cart_discretizer
         D.cart_discretizer = lambda env: plain(env, **shape)  # learn's auto discretiser, reshaped
         try:
@@ -152,20 +153,22 @@ def cart_run(args) -> float:
 
 
 def cart_table(pool, seeds: int, episodes: int) -> str:
-    """Each kind on the same seeds (common random numbers), so the difference to the first row is
-    also given per seed, with its own 95% CI: the paired comparison the target asks about."""
-    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) | minus the first row, paired (95% CI) |",
+    """Each kind on the same seeds (common random numbers), so the difference to the row it is
+    compared with (its ``against``) is also given per seed, with its own 95% CI: the paired
+    comparison the target asks about."""
+    rows = ["| features | weights | final return (last 10% of episodes, 95% CI) | minus its binning, paired (95% CI) |",
             "|---|---:|---:|---:|"]
-    base = None
-    for label, weights, key in CART_KINDS:
-        vals = np.array(list(pool.map(cart_run, [(key, s, episodes) for s in range(seeds)])))
-        ci = 1.96 * vals.std(ddof=1) / math.sqrt(seeds)
-        if base is None:
-            base, paired = vals, "—"
-        else:
-            d = vals - base
+    vals = {}
+    for _, _, key, _ in CART_KINDS:
+        vals[key] = np.array(list(pool.map(cart_run, [(key, s, episodes) for s in range(seeds)])))
+    for label, weights, key, against in CART_KINDS:
+        v = vals[key]
+        ci = 1.96 * v.std(ddof=1) / math.sqrt(seeds)
+        paired = "—"
+        if against is not None:
+            d = v - vals[against]
             paired = f"{d.mean():+.2f} ± {1.96 * d.std(ddof=1) / math.sqrt(seeds):.2f}"
-        rows.append(f"| {label} | {weights} | {vals.mean():.2f} ± {ci:.2f} | {paired} |")
+        rows.append(f"| {label} | {weights} | {v.mean():.2f} ± {ci:.2f} | {paired} |")
     return f"### Cart-v0, SARSA, {seeds} seeds of {episodes} episodes of 200 steps\n\n" + "\n".join(rows)
 
 
