@@ -1,8 +1,6 @@
 """The localiser harness's wiring (estimation.maze.compare.compare and run_mcl): the defaults it
 runs with, what it hands on to the walk and to MCL, and what a global start skips."""
 
-import numpy as np
-
 from estimation.maze.compare import compare, run_mcl
 from estimation.maze.mcl import KLD
 from estimation.maze.problem import MazeSetup, walk
@@ -14,8 +12,9 @@ def test_a_global_kld_start_draws_max_particles_and_a_tracking_one_min():
     kld = KLD(min_particles=100, max_particles=3000)
     counts = {}
     for global_ in (True, False):
-        seen = []
-        run_mcl(setup, w, n=None, kld=kld, global_=global_, seed=0, callback=lambda t, m: seen.append(m.n))
+        seen: list[int] = []
+        run_mcl(setup, w, n=None, kld=kld, global_=global_, seed=0,
+                callback=lambda t, m, seen=seen: seen.append(m.n))
         counts[global_] = seen[0]  # after the start's reading, before any move
     assert counts == {True: 3000, False: 100}
 
