@@ -106,6 +106,8 @@ def lambda_table(pool, runs: int) -> str:
 CART_KINDS = (
     ("binning 9 × 9 over ±1 m, ±3 m/s (the cart discretiser), α = 0.05", 81 * 5, "bins:9,9,1,3@0.05", None),
     ("tiles 4 × 4, 8 tilings hashed into 81 a level, α = 0.2", 81 * 5, "tiles:4x4/8/81@0.2", "bins:9,9,1,3@0.05"),
+    ("binning 24 × 24, α = 0.4", 576 * 5, "bins:24,24,1,3@0.4", None),
+    ("tiles 5 × 5, 16 tilings, α = 0.3", 16 * 36 * 5, "tiles:5x5/16@0.3", "bins:24,24,1,3@0.4"),
     ("relative: binning 9 × 9, α = 0.05", 81 * 5, "bins:9,9,1,3,relative@0.05", None),
     ("relative: tiles 3 × 3, 8 tilings hashed into 81 a level, α = 0.3", 81 * 5, "tiles:3x3:relative/8/81@0.3",
      "bins:9,9,1,3,relative@0.05"),
