@@ -115,6 +115,10 @@ CART_KINDS = (
     ("relative: binning 24 × 24, α = 0.3", 576 * 5, "bins:24,24,1,3,relative@0.3", None),
     ("relative: binning 24 × 24, α = 0.4", 576 * 5, "bins:24,24,1,3,relative@0.4", None),
     ("relative: binning 24 × 24, α = 0.5", 576 * 5, "bins:24,24,1,3,relative@0.5", None),
+    ("relative: binning 24 × 24, α = 0.35", 576 * 5, "bins:24,24,1,3,relative@0.35", None),
+    ("relative: binning 24 × 24, α = 0.45", 576 * 5, "bins:24,24,1,3,relative@0.45", None),
+    ("relative: binning 16 × 36, α = 0.4", 576 * 5, "bins:16,36,1,3,relative@0.4", None),
+    ("relative: binning 36 × 16, α = 0.4", 576 * 5, "bins:36,16,1,3,relative@0.4", None),
     ("relative: tiles 5 × 5, 16 tilings, α = 0.3", 16 * 36 * 5, "tiles:5x5:relative/16@0.3",
      "bins:24,24,1,3,relative@0.4"),
 )
