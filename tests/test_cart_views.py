@@ -8,6 +8,7 @@ import re
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.envs.classic_control.mountain_car import MountainCarEnv
 
 from learning import train
 from sim.discretize import CART_VELOCITIES, cart_discretizer, cart_view, discretize
@@ -96,6 +97,8 @@ def test_specs_rebuild_the_relative_views_and_leave_the_default_spec_as_it_was()
     (lambda: tiles_for(gym.make("MountainCar-v0"), "tiles:8x8:relative", 8),
      ("features tiles:8x8:relative: a view after the tiles (:relative) is testbed/Cart-v0's only, not "
       "MountainCar-v0's")),
+    (lambda: tiles_for(MountainCarEnv(), "tiles:8x8:relative", 8),  # made without gym.make: no spec, no id
+     "features tiles:8x8:relative: a view after the tiles (:relative) is testbed/Cart-v0's only, not the env's"),
     (lambda: tiles_for(gym.make("testbed/Cart-v0"), "tiles:4:relative", 8),
      "features tiles:4:relative: 1 dimensions of tiles, the world has 2 (the tracking error and the velocity)"),
 ])
