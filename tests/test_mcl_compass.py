@@ -33,11 +33,11 @@ def _at(yaws, x=5.5, y=Y5):
     return np.column_stack([np.full(len(yaws), x), np.full(len(yaws), y), yaws])
 
 
-@pytest.mark.parametrize("sd", [0.0, -0.1, math.pi + 1e-9, math.nan, math.inf])
-def test_the_compass_spread_must_be_in_0_to_pi(walls, sd):
-    with pytest.raises(ValueError, match=r"^compass_sd must be in \(0, pi\] rad, or None for no compass, got "):
+@pytest.mark.parametrize("sd", [0.0, -0.1, 1.0 + 1e-9, math.nan, math.inf])
+def test_the_compass_spread_must_be_in_0_to_1(walls, sd):
+    with pytest.raises(ValueError, match=r"^compass_sd must be in \(0, 1\] rad, or None for no compass, got "):
         MCL(walls, n=10, slip=0.2, compass_sd=sd)
-    MCL(walls, n=10, slip=0.2, compass_sd=math.pi)  # the edge is allowed
+    MCL(walls, n=10, slip=0.2, compass_sd=1.0)  # the edge is allowed
 
 
 def test_a_heading_needs_a_compass_and_must_be_finite(walls):
@@ -161,8 +161,9 @@ def test_with_the_compass_a_turned_look_alike_does_not_fool_the_risk():
     rng = np.random.default_rng(0)
     assert plain(pose, 3, rng) > 0.02 and plain(pose, 4, rng) > 0.02
     assert compass(pose, 3, rng) == 0.0 and compass(pose, 4, rng) == 0.0
-    with pytest.raises(ValueError, match=r"^SlipRisk needs compass_sd > 0 or None, got 0$"):
-        SlipRisk(setup, compass_sd=0)
+    for bad in (0, math.inf, 1.5):
+        with pytest.raises(ValueError, match=rf"^SlipRisk needs compass_sd in \(0, 1\] rad or None, got {bad}$"):
+            SlipRisk(setup, compass_sd=bad)
 
 
 def test_localize_and_navigate_read_the_compass_unless_it_is_0(tmp_path):
@@ -179,3 +180,50 @@ def test_localize_and_navigate_read_the_compass_unless_it_is_0(tmp_path):
         direct = run_mcl(setup, res.walks[0], n=200, seed=0, global_=False, compass_sd=sd or None)
         assert res.tracks["mcl"][0].poses.tolist() == direct.poses.tolist()
     assert navigate.NavigateConfig().compass_sd == 0.15
+
+
+def test_a_move_before_the_first_reading_ends_the_fresh_start(walls):
+    # predicted first, the headings are the motion's, not the uniform prior: the compass weighs them
+    mcl = MCL(walls, n=5000, slip=0.0, sensor=_Flat(), compass_sd=0.1, seed=2, ess_threshold=1e-12)
+    mcl.predict(1)
+    moved = mcl.pf.particles[:, 2].copy()
+    mcl.update(np.ones(8), heading=math.pi / 2)
+    assert np.array_equal(mcl.pf.particles[:, 2], moved)
+    w = mcl.pf.weights
+    assert w.max() / w.min() > 50
+
+
+def test_a_refused_first_reading_leaves_the_start_fresh(walls):
+    mcl = MCL(walls, n=2000, slip=0.0, sensor=_Flat(), compass_sd=0.1, seed=4, ess_threshold=1e-12)
+    before = mcl.pf.particles[:, 2].copy()
+    with pytest.raises(ValueError, match="finite"):
+        mcl.update(np.array([1.0, math.nan]), heading=0.5)  # the filter refuses the reading
+    assert np.array_equal(mcl.pf.particles[:, 2], before)
+    mcl.update(np.ones(8), heading=0.5)  # drawn now, once: uniform weights
+    assert mcl.pf.weights == pytest.approx(np.full(2000, 1 / 2000))
+    assert np.angle(np.exp(1j * (mcl.pf.particles[:, 2] - 0.5))).std() == pytest.approx(0.1, rel=0.1)
+
+
+def test_recovery_starts_its_averages_after_the_drawn_start(walls):
+    mcl = MCL(walls, n=300, slip=0.0, compass_sd=0.15, recovery=Recovery(0.001, 0.5), seed=0)
+    good = np.array([2.5, 0.707, 0.5, 0.707, 0.5, 0.707, 2.5, 0.707])
+    mcl.update(good, heading=0.0)  # drawn: no average yet
+    assert mcl.log_w_slow is None and mcl.log_w_fast is None
+    mcl.update(good, heading=0.0)
+    assert mcl.log_w_slow == mcl.log_w_fast == mcl.pf.log_likelihood
+
+
+def test_navigate_on_mcl_reads_the_compass_unless_it_is_0():
+    import dataclasses
+
+    from testbed import navigate
+    cfg = navigate.NavigateConfig(layout="grid3x3", belief="mcl", seeds=1, max_steps=4, policies=["qmdp"])
+    world = navigate.World(cfg)
+    policies, _ = navigate.make_policies(cfg, world)
+    beliefs = {}
+    for sd in (0.15, 0.0):
+        c = dataclasses.replace(cfg, compass_sd=sd)
+        beliefs[sd] = navigate.run_episode(c, world, "qmdp", policies["qmdp"], 0).beliefs
+    again = navigate.run_episode(cfg, world, "qmdp", policies["qmdp"], 0).beliefs
+    assert np.array_equal(again, beliefs[0.15])  # deterministic
+    assert beliefs[0.15].shape != beliefs[0.0].shape or not np.array_equal(beliefs[0.15], beliefs[0.0])

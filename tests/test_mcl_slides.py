@@ -147,3 +147,17 @@ def test_the_defaults_are_the_measured_slides_of_the_labyrinth():
     m = MotionModel()
     assert np.abs(keep - m.slide_keep).max() < 0.05 and np.abs(roll - m.slide_roll).max() < 0.01
     assert sd[0] < 0.005 and sd[1] < 0.04  # from the centre the slide is all but exact
+
+
+def test_the_model_lands_where_maze_v0_does_after_a_half_turn_into_a_wall():
+    # one real step: (5, 5) facing east, commanded west (blocked, a half turn from the centre, which
+    # the wrap makes -pi, clockwise): Maze-v0 ends at y = 5.2647, rolled 0.235 m south along the
+    # west wall; the exact model at 5.2629 (0.129 * 0.585 * pi = 0.237 m), yaw -1.836 and -1.838
+    env = gym.make("testbed/Maze-v0", layout="labyrinth", slip=0.0)
+    obs, _ = env.reset(seed=0, options={"start": (5, 5)})
+    assert obs[[0, 1, 4]].tolist() == pytest.approx([X, Y, 0.0])
+    obs, *_ = env.step(WEST)
+    model = sample_motion(np.array([[X, Y, 0.0]]), WEST, np.random.default_rng(0), walls=WallMap("labyrinth"),
+                          slip=0.0, model=EXACT)[0]
+    assert np.abs(obs[[0, 1]] - model[:2]).max() < 0.01 and abs(obs[4] - model[2]) < 0.02
+    assert Y - model[1] > 0.2 and Y - obs[1] > 0.2  # rolled along the wall, not left on the centre line

@@ -46,8 +46,8 @@ class SlipRisk:
                  motion: MotionModel = MOTION, compass_sd: float | None = None):
         if not 1 <= m <= n:
             raise ValueError(f"SlipRisk needs 1 <= m <= n, got m = {m}, n = {n}")
-        if compass_sd is not None and not compass_sd > 0:
-            raise ValueError(f"SlipRisk needs compass_sd > 0 or None, got {compass_sd!r}")
+        if compass_sd is not None and not 0 < compass_sd <= 1.0:
+            raise ValueError(f"SlipRisk needs compass_sd in (0, 1] rad or None, got {compass_sd!r}")
         self.setup, self.n, self.m, self.motion, self.compass_sd = setup, n, m, motion, compass_sd
         z_max = setup.walls.range_max
         self.truth = BeamNoise(z_max=z_max, **setup.noise)

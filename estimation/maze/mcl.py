@@ -308,8 +308,9 @@ class MCL:
                  init: np.ndarray | None = None, resample: str = "systematic", ess_threshold: float = 0.5,
                  kld: KLD | None = None, recovery: Recovery | None = None, compass_sd: float | None = None,
                  seed: int | np.random.Generator | None = None):
-        if compass_sd is not None and not (0 < compass_sd <= math.pi and math.isfinite(compass_sd)):
-            raise ValueError(f"compass_sd must be in (0, pi] rad, or None for no compass, got {compass_sd!r}")
+        # a normal on the wrapped error is a density on the circle only for a spread well below pi
+        if compass_sd is not None and not 0 < compass_sd <= 1.0:
+            raise ValueError(f"compass_sd must be in (0, 1] rad, or None for no compass, got {compass_sd!r}")
         self.compass_sd = compass_sd
         self._heading: float | None = None  # the compass reading of the update under way
         self._fresh = init is None  # a global start before its first update: its headings may be drawn then
@@ -350,6 +351,7 @@ class MCL:
         return self.pf.N
 
     def predict(self, action: int) -> None:
+        self._fresh = False  # moved: the headings are no longer the uniform prior a compass may draw
         if self.kld is None:
             self.pf.predict(action)
             return
@@ -386,25 +388,34 @@ class MCL:
 
     def update(self, ranges, heading: float | None = None) -> None:
         """Weight by the ranges and, with ``compass_sd``, the compass ``heading`` (rad; None: no
-        reading this step). A global start's first compass reading draws its headings from the
-        compass's normal instead of weighting uniform ones: the same posterior, with no particle
-        spent on headings the compass rules out."""
+        reading this step). A global start's first compass reading, before any move, draws its
+        headings from the compass's normal instead of weighting uniform ones: the same posterior
+        (for ``compass_sd`` well below π), with no particle spent on headings the compass rules
+        out. With recovery, give a heading at every update or at none: the averages of the
+        likelihood compare updates, and the compass's factor is in each one that reads it."""
         if heading is not None and self.compass_sd is None:
             raise ValueError("update got a compass heading, but this MCL has no compass (compass_sd=None)")
         if heading is not None and not math.isfinite(heading):
             raise ValueError(f"heading must be a finite angle (rad), got {heading!r}")
         pf = self.pf
-        self._heading = heading
-        if heading is not None and self._fresh:
+        drawn = heading is not None and self._fresh
+        if drawn:
+            uniform = pf.particles[:, 2].copy()
             pf.particles[:, 2] = self._compass_draw(pf.N, heading)
-            self._heading = None  # drawn from the compass: weighting by it again would count it twice
-        self._fresh = False
+        self._heading = None if drawn else heading  # drawn from the compass: weighting again would count it twice
         try:
             pf.update(ranges)
+        except Exception:
+            if drawn:  # a refused reading leaves the start as it was
+                pf.particles[:, 2] = uniform
+            raise
         finally:
             self._heading = None
+        self._fresh = False
         self.injected = 0
-        if self.recovery is None or not math.isfinite(pf.log_likelihood):
+        # the drawn start's evidence lacks the compass's factor that later updates have: the
+        # likelihood averages start from the next update instead
+        if self.recovery is None or drawn or not math.isfinite(pf.log_likelihood):
             return
         r = self.recovery
         ll = pf.log_likelihood  # log of the average likelihood under the previous weights
