@@ -103,7 +103,7 @@ TESTS = {
     "estimation/cart/control.py": ["tests/test_control.py", "tests/test_cart_mutants.py"],
     "estimation/maze/mcl.py": ["tests/test_mcl.py", "tests/test_active_localisation.py", "tests/test_mcl_mutants.py",
                                "tests/test_last_mutants.py", "tests/test_mcl_slides.py", "tests/test_mcl_compass.py",
-                               "tests/test_mcl_more_mutants.py"],
+                               "tests/test_mcl_more_mutants.py", "tests/test_mcl_kld_bins.py"],
     "estimation/maze/active.py": ["tests/test_active_localisation.py", "tests/test_mcl_compass.py"],
     "estimation/maze/compass.py": ["tests/test_compass.py", "tests/test_mcl_compass.py"],
     "estimation/maze/range_models.py": ["tests/test_range_models.py", "tests/test_range_models_mutants.py",
