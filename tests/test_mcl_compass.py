@@ -130,18 +130,17 @@ def test_recovery_heads_its_random_poses_by_the_compass(walls):
     assert np.abs(np.angle(np.exp(1j * (moved[:, 2] + 2.0)))).max() < 0.3
 
 
-def test_the_walk_carries_the_compass_and_run_mcl_needs_it():
+def test_run_mcl_reads_the_compass_from_the_walks_headings():
+    # Maze-v0 reports its heading exactly, so the walk's yaw is the compass reading: a walk whose
+    # yaws are turned 0.3 rad (the same ranges) pulls MCL's heading estimate after them
     setup = MazeSetup("labyrinth")
     w = walk(setup, steps=3, seed=0)
-    assert w.headings is not None and np.array_equal(w.headings, w.poses[:, 2])
-    bare = Walk(w.poses, w.actions, w.ranges, w.cells)
-    with pytest.raises(ValueError, match=r"^run_mcl: compass_sd needs a walk with headings \(the compass\), "
-                                         r"this one has none$"):
-        run_mcl(setup, bare, n=50, seed=0, compass_sd=0.1)
-    a = run_mcl(setup, w, n=300, seed=0, global_=False, compass_sd=0.15)
-    b = run_mcl(setup, w, n=300, seed=0, global_=False)
-    assert not np.array_equal(a.poses, b.poses)  # the compass took part
-    assert run_mcl(setup, bare, n=300, seed=0, global_=False).poses.tolist() == b.poses.tolist()
+    turned = Walk(w.poses + np.array([0.0, 0.0, 0.3]), w.actions, w.ranges, w.cells)
+    a = run_mcl(setup, w, n=300, seed=0, global_=False, compass_sd=0.05)
+    b = run_mcl(setup, turned, n=300, seed=0, global_=False, compass_sd=0.05)
+    assert np.angle(np.exp(1j * (b.poses[:, 2] - a.poses[:, 2]))).mean() > 0.1
+    plain = run_mcl(setup, w, n=300, seed=0, global_=False)
+    assert not np.array_equal(a.poses, plain.poses)  # the compass took part
 
 
 def test_compare_passes_the_compass_to_mcl():

@@ -75,9 +75,7 @@ def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str 
             kld: KLD | None = None, recovery: Recovery | None = None, compass_sd: float | None = None,
             callback: CloudCallback | None = None) -> Track:
     """MCL along ``w``: global, or from the true start (``global_=False``, a tight cloud there);
-    with ``compass_sd``, reading the walk's compass (``w.headings``) too."""
-    if compass_sd is not None and w.headings is None:
-        raise ValueError("run_mcl: compass_sd needs a walk with headings (the compass), this one has none")
+    with ``compass_sd``, reading the compass too: the heading Maze-v0 reports, ``w.poses[t, 2]``."""
     rng = np.random.default_rng(seed)
     count = n if kld is None else kld.max_particles if global_ else kld.min_particles
     init = None
@@ -92,7 +90,7 @@ def run_mcl(setup: MazeSetup, w: Walk, *, n: int | None, seed: int, sensor: str 
         if t:
             t0 = time.perf_counter()
             mcl.predict(int(w.actions[t - 1]))
-        mcl.update(w.ranges[t], heading=None if compass_sd is None else float(w.headings[t]))
+        mcl.update(w.ranges[t], heading=None if compass_sd is None else float(w.poses[t, 2]))
         pose, cov = mcl.estimate()
         elapsed += time.perf_counter() - t0
         poses.append(pose)

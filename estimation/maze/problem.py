@@ -60,9 +60,9 @@ class MazeSetup:
 @dataclass
 class Walk:
     """A seeded random walk: ``poses[t]`` the true ``(x, y, yaw)`` after move t (t = 0: the start),
-    ``actions[t]`` the move commanded before ``poses[t + 1]``, ``ranges[t]`` the noisy readings,
-    ``headings[t]`` the compass: the heading Maze-v0 reports (``obs[4]``, exact, the one the grid
-    HMM reads the wall symbols with; None when the walk was built without it)."""
+    ``actions[t]`` the move commanded before ``poses[t + 1]``, ``ranges[t]`` the noisy readings.
+    Maze-v0 reports its heading exactly (``obs[4]``, the compass the grid HMM reads its wall
+    symbols by), so ``poses[t, 2]`` is also the compass reading."""
 
     poses: np.ndarray  # (T+1, 3)
     actions: np.ndarray  # (T,)
@@ -70,7 +70,6 @@ class Walk:
     cells: np.ndarray  # (T+1,) true cell index
     kidnap: int | None = None  # poses[kidnap] is the first pose after the kidnap
     cell_size: float = 1.0
-    headings: np.ndarray | None = None  # (T+1,)
 
     @property
     def steps(self) -> int:
@@ -131,6 +130,5 @@ def walk(setup: MazeSetup, *, steps: int, seed: int, kidnap: int | None = None, 
         poses.append(obs[[0, 1, 4]])
         ranges.append(obs[5:])
         cells.append(lay.cell_index(info["cell"]))
-    poses = np.array(poses)
-    return Walk(poses, np.array(actions, dtype=np.int64), np.array(ranges), np.array(cells), kidnap,
-                lay.cell_size, poses[:, 2].copy())  # obs[4] is both the true yaw and the compass
+    return Walk(np.array(poses), np.array(actions, dtype=np.int64), np.array(ranges), np.array(cells), kidnap,
+                lay.cell_size)
